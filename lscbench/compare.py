@@ -1,0 +1,136 @@
+"""``python -m lscbench.compare``: score methods on identical seeded eval episodes (harness §1–§4)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+import pandas as pd
+from tqdm import tqdm
+
+from lscbench import methods
+from lscbench.evaluate import Unit
+from lscbench.executors import run_local
+from lscbench.profiles import PROFILES, get_profile
+from lscbench.results import (
+    check_identical_episodes,
+    git_commit,
+    machine,
+    package_versions,
+    write_json,
+    write_parquet,
+    write_text,
+)
+from lscbench.scenario import ConfigError, Scenario
+from lscbench.stats import summary_table, to_markdown
+
+# The final default is deeplsc,sca,ac2 (harness §1); until those methods land, the default is what exists.
+DEFAULT_METHODS = "random"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m lscbench.compare", description="Score methods on identical seeded eval episodes."
+    )
+    parser.add_argument("--methods", default=DEFAULT_METHODS, help="comma-separated method names, or 'all'")
+    parser.add_argument("--scenario", default="default", help="preset name (default, paper) or a .toml file")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a field")
+    parser.add_argument("--profile", default="quick", help=f"training budget: {', '.join(PROFILES)}")
+    parser.add_argument("--episodes", type=int, default=16, help="number of eval episodes (>= 1)")
+    parser.add_argument("--runs", type=int, default=None, help="runs per learning method (default: the profile's)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed of the eval episodes (>= 0)")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (>= 1)")
+    parser.add_argument("--device", default="cpu", help="torch device for learning methods: cpu or cuda")
+    parser.add_argument("--out", default=None, help="results directory (default: results/<timestamp>)")
+    return parser
+
+
+def _check_int(name: str, value: int | None, low: int) -> None:
+    if value is not None and value < low:
+        raise ConfigError(f"--{name}: must be an integer >= {low}, got {value}")
+
+
+def plan_units(args: argparse.Namespace) -> tuple[Scenario, list[Unit], dict]:
+    """Validate every input before any work starts; returns the scenario, the units and the profile record."""
+    names = methods.parse_method_list(args.methods)
+    scenario = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
+    profile = get_profile(args.profile)
+    _check_int("episodes", args.episodes, 1)
+    _check_int("runs", args.runs, 1)
+    _check_int("seed", args.seed, 0)
+    _check_int("jobs", args.jobs, 1)
+    if args.device not in ("cpu", "cuda") and not args.device.startswith("cuda:"):
+        raise ConfigError(f"--device: must be cpu, cuda or cuda:N, got {args.device!r}")
+    runs = args.runs or profile.runs
+    units = [
+        Unit(name, run, scenario, args.episodes, args.seed, profile.training_episodes, args.device)
+        for name in names
+        for run in range(runs if methods.get(name).learning else 1)  # runs differ only in training seeds
+    ]
+    return scenario, units, {"name": profile.name, "training_episodes": profile.training_episodes, "runs": runs}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        scenario, units, profile = plan_units(args)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    started = datetime.now(timezone.utc)
+    out = Path(args.out or Path("results") / started.strftime("%Y%m%d-%H%M%S"))
+
+    results = []
+    with tqdm(total=len(units) * args.episodes, desc="episodes", unit="ep", file=sys.stderr) as bar:
+        for result in run_local(units, args.jobs, on_episode=lambda: bar.update(1)):
+            results.append(result)
+    order = {(u.method, u.run): k for k, u in enumerate(units)}
+    results.sort(key=lambda r: order[(r.unit.method, r.unit.run)])
+
+    episodes = pd.DataFrame([row for r in results for row in r.episodes])
+    slots = pd.DataFrame([row for r in results for row in r.slots])
+    curves = [row for r in results for row in r.curves]
+    errors = [e for r in results for e in r.errors]
+    train_s: dict[str, float] = {}
+    for r in results:
+        train_s[r.unit.method] = train_s.get(r.unit.method, 0.0) + r.train_s
+    check_identical_episodes(episodes)
+    table = summary_table(episodes, train_s)
+    summary = to_markdown(table)
+
+    write_parquet(out / "episodes.parquet", episodes)
+    write_parquet(out / "slots.parquet", slots)
+    if curves:
+        write_parquet(out / "curves.parquet", pd.DataFrame(curves))
+    write_json(
+        out / "meta.json",
+        {
+            "scenario": scenario.to_dict(),
+            "scenario_hash": scenario.content_hash(),
+            "profile": profile,
+            "methods": list(dict.fromkeys(u.method for u in units)),
+            "episodes": args.episodes,
+            "seed": args.seed,
+            "command": [sys.executable, "-m", "lscbench.compare", *(argv if argv is not None else sys.argv[1:])],
+            "versions": package_versions(),
+            "git_commit": git_commit(),
+            "machine": machine(),
+            "started": started.isoformat(),
+            "finished": datetime.now(timezone.utc).isoformat(),
+            "errors": errors,
+        },
+    )
+    write_text(out / "summary.md", summary)
+    print(summary, end="")
+    print(f"results: {out}")
+    if errors:
+        print(f"error: {len(errors)} failure(s); tracebacks in {out / 'meta.json'}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,106 @@
+"""The learning interface of the model: state encoding and action decoding (methods.md §4).
+
+State S(t) = [Re H_c, Im H_c, Re H_s, Im H_s, U(t)], flattened row-major and scaled by fixed constants of the
+scenario so that typical entries are O(1). Actor outputs y ∈ [−1, 1]^(2NM+2N²+M) decode to W and headings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lscbench.channel import distance_to_gbs, path_gain
+from lscbench.mobility import wrap_angle
+from lscbench.scenario import Scenario
+from lscbench.signal import scale_to_power
+
+
+@dataclass(frozen=True)
+class StateScale:
+    """Multipliers applied to each block of the state."""
+
+    channel: float  # 1/√ω at the centre of the UAVs' flight region, for H_c entries
+    sensing: float  # 1/ω at the target's start, for H_s = h_s h_s^T entries
+    position: float  # 1/(largest |coordinate| of the boxes), for U(t)
+    offset: float  # 1/(T·v), for the offsets to the destinations
+
+
+def state_scale(scenario: Scenario) -> StateScale:
+    """The fixed feature scales of ``scenario``."""
+    s = scenario
+    centre_xy = np.mean([np.mean(s.uav_start_box, axis=1), np.mean(s.uav_end_box, axis=1)], axis=0)
+    centre = np.array([*centre_xy, s.uav_altitude])
+    gain_uav = float(path_gain(distance_to_gbs(centre, s.gbs_xy), s))
+    gain_target = float(path_gain(distance_to_gbs(np.asarray(s.target_start), s.gbs_xy), s))
+    extent = float(np.max(np.abs(np.concatenate([np.ravel(s.uav_start_box), np.ravel(s.uav_end_box)]))))
+    return StateScale(
+        channel=1.0 / np.sqrt(gain_uav),
+        sensing=1.0 / gain_target,
+        position=1.0 / max(extent, 1.0),
+        offset=1.0 / (s.n_slots * s.uav_speed),
+    )
+
+
+def state_dim(scenario: Scenario, observe_mission: bool = False) -> int:
+    """Length of the encoded state: 2NM + 2N² + 2M, plus 2M + 1 with ``observe_mission``."""
+    n, m = scenario.n_antennas, scenario.n_uavs
+    return 2 * n * m + 2 * n * n + 2 * m + (2 * m + 1 if observe_mission else 0)
+
+
+def encode_state(
+    Hc: np.ndarray,
+    hs: np.ndarray,
+    positions: np.ndarray,
+    scenario: Scenario,
+    scale: StateScale,
+    mission: tuple[np.ndarray, int] | None = None,
+) -> np.ndarray:
+    """Encode S(t) as float32 (..., state_dim).
+
+    Hc: complex (..., N, M); hs: complex (..., N); positions U(t): (..., M, 2) m.
+    ``mission`` = (uav_end (..., M, 2), t) appends the offsets u^F − u(t) and (T − t)/T (``observe_mission``).
+    """
+    batch = Hc.shape[:-2]
+    Hs = hs[..., :, None] * hs[..., None, :]
+    blocks = [
+        scale.channel * Hc.real.reshape(batch + (-1,)),
+        scale.channel * Hc.imag.reshape(batch + (-1,)),
+        scale.sensing * Hs.real.reshape(batch + (-1,)),
+        scale.sensing * Hs.imag.reshape(batch + (-1,)),
+        scale.position * positions.reshape(batch + (-1,)),
+    ]
+    if mission is not None:
+        uav_end, t = mission
+        remaining = np.full(batch + (1,), (scenario.n_slots - t) / scenario.n_slots)
+        blocks += [scale.offset * (uav_end - positions).reshape(batch + (-1,)), remaining]
+    return np.concatenate(blocks, axis=-1).astype(np.float32)
+
+
+def decode_action(y: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """Actor output y (..., 2NM+2N²+M) → W (..., N, M+N) complex with ‖W‖_F² = P_max, headings (..., M) rad.
+
+    Layout: Re A_c (N×M row-major), Im A_c, Re A_s (N×N row-major), Im A_s, then a_u = π y (methods.md §4).
+    """
+    n, m = scenario.n_antennas, scenario.n_uavs
+    y = np.asarray(y, dtype=float)
+    batch = y.shape[:-1]
+    nm, nn = n * m, n * n
+    Ac = (y[..., :nm] + 1j * y[..., nm : 2 * nm]).reshape(batch + (n, m))
+    As = (y[..., 2 * nm : 2 * nm + nn] + 1j * y[..., 2 * nm + nn : 2 * nm + 2 * nn]).reshape(batch + (n, n))
+    W = scale_to_power(np.concatenate([Ac, As], axis=-1), scenario.p_max_w)
+    return W, np.pi * y[..., 2 * nm + 2 * nn :]
+
+
+def encode_applied_action(W: np.ndarray, headings: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """The stored action (methods.md §4): W/√P_max in the decoding layout, then wrap(a)/π → (..., action_dim).
+
+    W: complex (..., N, M+N); headings: (..., M) rad, as flown (straight-flight ones included).
+    """
+    m = scenario.n_uavs
+    batch = W.shape[:-2]
+    Wn = W / np.sqrt(scenario.p_max_w)
+    Wc, Ws = Wn[..., :m], Wn[..., m:]
+    flat = lambda a: a.reshape(batch + (-1,))  # noqa: E731
+    parts = [flat(Wc.real), flat(Wc.imag), flat(Ws.real), flat(Ws.imag), wrap_angle(headings) / np.pi]
+    return np.concatenate(parts, axis=-1)

@@ -1,0 +1,234 @@
+"""Run one unit of work (method, run) on the eval episodes and score it (system-model §7).
+
+The harness, not the method, turns what a method did (positions and beamformers) into records.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from lscbench import methods
+from lscbench.channel import channel_vector, uav_channels
+from lscbench.constraints import (
+    collision_violations,
+    mission_met,
+    power_met,
+    sensing_met,
+    speed_met,
+)
+from lscbench.env import BatchEnv
+from lscbench.episodes import Episodes, make_episodes
+from lscbench.methods.base import CausalMethod, FitContext, Method, Mission, OracleMethod, Plan, SlotState
+from lscbench.scenario import Scenario, linear_to_db
+from lscbench.signal import sensing_snr, sum_rate, total_power
+
+# Method randomness uses spawn-key code 2; episode streams use the split codes 0 and 1.
+METHOD_STREAM = 2
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One unit of work: a method's run on the eval episodes of a scenario."""
+
+    method: str
+    run: int
+    scenario: Scenario
+    n_episodes: int
+    seed: int
+    training_episodes: int
+    device: str = "cpu"
+
+
+@dataclass
+class UnitResult:
+    """Records of a unit: one per eval episode, one per slot, one per training episode, and its errors."""
+
+    unit: Unit
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+    slots: list[dict[str, Any]] = field(default_factory=list)
+    curves: list[dict[str, Any]] = field(default_factory=list)
+    errors: list[dict[str, Any]] = field(default_factory=list)
+    train_s: float = 0.0
+
+
+def method_rng(seed: int, run: int, episode: int) -> np.random.Generator:
+    """The generator a method gets for one eval episode; independent of execution order."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(METHOD_STREAM, run, episode)))
+
+
+def score_trajectory(
+    scenario: Scenario, episodes: Episodes, row: int, positions: np.ndarray, W: np.ndarray
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The record of system-model §7 for row ``row`` of ``episodes``, and its per-slot arrays.
+
+    positions: u(0 … T) (T+1, M, 2) m; W: (T, N, M+N) complex. Returns the record (without decide_ms) and
+    ``rate``, ``snr`` (linear), ``power`` (W), each (T,).
+    """
+    s = scenario
+    target = episodes.target[row]
+    rate = sum_rate(uav_channels(positions[:-1], s), W, s.noise_uav_w)
+    snr = sensing_snr(channel_vector(target[:-1], s), W, s.noise_gbs_w, s.sensing_gain_lin)
+    record = {
+        "sum_rate": float(np.sum(rate)),
+        "mean_rate": float(np.mean(rate)),
+        "sensing_snr_db": float(linear_to_db(np.mean(snr))),
+        "min_slot_snr_db": float(linear_to_db(np.min(snr))),
+        "mission_ok": bool(mission_met(positions, episodes.uav_end[row])),
+        "n_collisions": int(np.sum(collision_violations(positions, s.uav_altitude, target, s.d_min))),
+        "power_ok": bool(power_met(W, s.p_max_w)),
+        "speed_ok": bool(speed_met(positions, s.uav_speed)),
+        "sensing_ok": bool(sensing_met(snr, s.snr_min_lin, s.sensing_constraint)),
+    }
+    record["feasible"] = bool(
+        record["mission_ok"] and record["n_collisions"] == 0 and record["power_ok"]
+        and record["speed_ok"] and record["sensing_ok"]
+    )
+    return record, {"rate": rate, "snr": snr, "power": total_power(W)}
+
+
+def rollout_causal(
+    method: CausalMethod, scenario: Scenario, episodes: Episodes, row: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Drive a causal method through one episode with the shared dynamics.
+
+    Returns positions (T+1, M, 2), W (T, N, M+N) and the mean milliseconds per slot decision.
+    """
+    env = BatchEnv(scenario, episodes.select([row]), constrained=method.constrained)
+    env.reset()
+    policy = method.start_episode(scenario, Mission(episodes.uav_start[row], episodes.uav_end[row]), rng)
+    decide_s = 0.0
+    for t in range(scenario.n_slots):
+        Hc, hs, u = env.current_state()
+        tic = time.perf_counter()
+        decision = policy.decide(SlotState(t, Hc[0], hs[0], u[0]))
+        decide_s += time.perf_counter() - tic
+        W = _checked_array("W", decision.W, (scenario.n_antennas, scenario.n_uavs + scenario.n_antennas))
+        headings = decision.headings
+        if headings is not None:
+            headings = _checked_array("headings", headings, (scenario.n_uavs,))[None]
+        env.step_decoded(W[None], headings)
+    return env.positions[0], env.W[0], 1e3 * decide_s / scenario.n_slots
+
+
+def rollout_oracle(
+    method: OracleMethod, scenario: Scenario, episodes: Episodes, row: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Ask the oracle for its plan of one episode; the decision time is the planning time per slot."""
+    s = scenario
+    tic = time.perf_counter()
+    plan: Plan = method.plan(s, episodes.select([row]), rng)
+    elapsed = time.perf_counter() - tic
+    positions = _checked_array("positions", plan.positions, (s.n_slots + 1, s.n_uavs, 2)).astype(float)
+    W = _checked_array("W", plan.W, (s.n_slots, s.n_antennas, s.n_uavs + s.n_antennas))
+    if not np.allclose(positions[0], episodes.uav_start[row], rtol=0, atol=1e-9):
+        raise ValueError("plan positions[0] must be the UAV starts u^I")
+    return positions, W, 1e3 * elapsed / s.n_slots
+
+
+def _checked_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    array = np.asarray(value)
+    if array.shape != shape:
+        raise ValueError(f"method returned {name} of shape {array.shape}, expected {shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"method returned non-finite {name}")
+    return array
+
+
+def slot_rows(
+    keys: dict[str, Any], positions: np.ndarray, target: np.ndarray, per_slot: dict[str, np.ndarray]
+) -> list[dict[str, Any]]:
+    """Rows of slots.parquet for one episode: slots 0 … T−1 with rate, snr, power, u(t) and q(t); a last row,
+    slot T, carries only the final positions (its per-slot values are NaN)."""
+    T, M = positions.shape[0] - 1, positions.shape[1]
+    rows = []
+    for t in range(T + 1):
+        row = dict(keys, slot=t)
+        for name, values in per_slot.items():
+            row[name] = float(values[t]) if t < T else float("nan")
+        for m in range(M):
+            row[f"u{m}_x"], row[f"u{m}_y"] = float(positions[t, m, 0]), float(positions[t, m, 1])
+        row["target_x"], row["target_y"], row["target_z"] = (float(c) for c in target[t])
+        rows.append(row)
+    return rows
+
+
+def episode_keys(unit: Unit, method: Method, episodes: Episodes, row: int) -> dict[str, Any]:
+    """The identifying columns of one unit's row for one eval episode."""
+    return {
+        "method": unit.method,
+        "oracle": bool(method.oracle),
+        "run": unit.run,
+        "episode": int(episodes.index[row]),
+        "episode_hash": episodes.hash(row),
+        "scenario_hash": unit.scenario.content_hash(),
+        "seed": unit.seed,
+    }
+
+
+def crashed_unit(unit: Unit, trace: str) -> UnitResult:
+    """The result of a unit whose worker died: every episode row failed, and the traceback kept."""
+    episodes = make_episodes(unit.scenario, unit.n_episodes, seed=unit.seed, split="eval")
+    method = methods.get(unit.method)
+    result = UnitResult(unit, errors=[{"method": unit.method, "run": unit.run, "stage": "worker", "traceback": trace}])
+    for row in range(len(episodes)):
+        keys = episode_keys(unit, method, episodes, row)
+        result.episodes.append(dict(keys, **failed_record(), decide_ms=float("nan"), status="error", wall_s=0.0))
+    return result
+
+
+def run_unit(unit: Unit, on_episode: Callable[[], None] = lambda: None) -> UnitResult:
+    """Fit the method (train split) and evaluate it on every eval episode. Failures become ``status="error"``
+    rows with their traceback in ``errors``; nothing raises."""
+    result = UnitResult(unit)
+    s = unit.scenario
+    episodes = make_episodes(s, unit.n_episodes, seed=unit.seed, split="eval")
+    method: Method = methods.get(unit.method)
+    fit_error = None
+    tic = time.perf_counter()
+    try:
+        context = FitContext(unit.run, unit.seed + unit.run, unit.training_episodes, unit.device)
+        result.curves = [dict(r, method=unit.method, run=unit.run) for r in method.fit(s, context)]
+    except Exception:
+        fit_error = traceback.format_exc()
+        result.errors.append({"method": unit.method, "run": unit.run, "stage": "fit", "traceback": fit_error})
+    result.train_s = time.perf_counter() - tic
+
+    for row in range(len(episodes)):
+        keys = episode_keys(unit, method, episodes, row)
+        tic = time.perf_counter()
+        try:
+            if fit_error is not None:
+                raise RuntimeError("fit failed; see the unit's fit error")
+            rng = method_rng(unit.seed, unit.run, int(episodes.index[row]))
+            rollout = rollout_oracle if isinstance(method, OracleMethod) else rollout_causal
+            positions, W, decide_ms = rollout(method, s, episodes, row, rng)
+            record, per_slot = score_trajectory(s, episodes, row, positions, W)
+            result.slots.extend(slot_rows(keys, positions, episodes.target[row], per_slot))
+            status = "ok"
+        except Exception:
+            if fit_error is None:
+                result.errors.append(
+                    {"method": unit.method, "run": unit.run, "episode": keys["episode"],
+                     "stage": "evaluate", "traceback": traceback.format_exc()}
+                )
+            record, decide_ms, status = failed_record(), float("nan"), "error"
+        result.episodes.append(
+            dict(keys, **record, decide_ms=decide_ms, status=status, wall_s=time.perf_counter() - tic)
+        )
+        on_episode()
+    return result
+
+
+def failed_record() -> dict[str, Any]:
+    """The §7 record of an episode whose method failed: no metrics, nothing met."""
+    nan = float("nan")
+    return {
+        "sum_rate": nan, "mean_rate": nan, "sensing_snr_db": nan, "min_slot_snr_db": nan,
+        "mission_ok": False, "n_collisions": -1, "power_ok": False, "speed_ok": False,
+        "sensing_ok": False, "feasible": False,
+    }

@@ -1,0 +1,35 @@
+"""Methods: the registry, the interface, and one module per family.
+
+Adding a method is one new module here and one import line below.
+"""
+
+from lscbench.methods.base import (
+    CausalMethod,
+    Decision,
+    EpisodePolicy,
+    FitContext,
+    Method,
+    Mission,
+    OracleMethod,
+    Plan,
+    SlotState,
+)
+from lscbench.methods.registry import get, names, parse_method_list, register
+
+from lscbench.methods import reference  # noqa: E402,F401  (registers the reference methods)
+
+__all__ = [
+    "CausalMethod",
+    "Decision",
+    "EpisodePolicy",
+    "FitContext",
+    "Method",
+    "Mission",
+    "OracleMethod",
+    "Plan",
+    "SlotState",
+    "get",
+    "names",
+    "parse_method_list",
+    "register",
+]

@@ -1,0 +1,102 @@
+"""The method interface (methods.md §1).
+
+A method is told the scenario constants and each episode's mission. A causal method is then asked, slot by slot,
+for a ``Decision`` given what it may see in that slot (``SlotState``). The oracle method gets the whole episode,
+its future target path included, and returns a ``Plan``. The harness applies every decision through the shared
+dynamics and scores the result itself: no method reports its own score.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Protocol
+
+import numpy as np
+
+from lscbench.episodes import Episodes
+from lscbench.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Mission:
+    """Where the UAVs start and must end: uav_start, uav_end (M, 2) m."""
+
+    uav_start: np.ndarray
+    uav_end: np.ndarray
+
+
+@dataclass(frozen=True)
+class SlotState:
+    """The state S(t) of slot t: H_c complex (N, M), h_s complex (N,) (H_s = h_s h_s^T), U(t) (M, 2) m."""
+
+    t: int
+    Hc: np.ndarray
+    hs: np.ndarray
+    positions: np.ndarray
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One slot's decision: W = [W_c, W_s] complex (N, M+N); headings (M,) rad, or None to fly straight."""
+
+    W: np.ndarray
+    headings: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Plan:
+    """An oracle's whole episode: positions u(0 … T) (T+1, M, 2) m and W(0 … T−1) complex (T, N, M+N)."""
+
+    positions: np.ndarray
+    W: np.ndarray
+
+
+@dataclass(frozen=True)
+class FitContext:
+    """What a method may use to prepare on the train split."""
+
+    run: int
+    """Run number; runs differ only in the training seed."""
+    seed: int
+    """Training seed = base seed + run."""
+    training_episodes: int
+    """The profile's training budget, in train-split episodes."""
+    device: str = "cpu"
+    """Torch device for learning methods."""
+
+
+class EpisodePolicy(Protocol):
+    """A causal method's decision maker for one episode; it may keep state across the episode's slots."""
+
+    def decide(self, state: SlotState) -> Decision: ...
+
+
+class Method:
+    """Base of every method. Subclass ``CausalMethod`` or ``OracleMethod`` and register it."""
+
+    name: ClassVar[str] = ""
+    oracle: ClassVar[bool] = False
+    learning: ClassVar[bool] = False
+    constrained: ClassVar[bool] = True
+    """Whether the harness applies the straight-flight rule of system-model §3 to the method's headings."""
+
+    def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
+        """Prepare on the train split; returns one training record per training episode (none by default)."""
+        return []
+
+
+class CausalMethod(Method):
+    """A method that decides slot by slot from what it has seen so far."""
+
+    def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> EpisodePolicy:
+        raise NotImplementedError
+
+
+class OracleMethod(Method):
+    """A method that sees the whole eval episode before slot 0."""
+
+    oracle: ClassVar[bool] = True
+
+    def plan(self, scenario: Scenario, episode: Episodes, rng: np.random.Generator) -> Plan:
+        """Plan the single episode in ``episode`` (a batch of one)."""
+        raise NotImplementedError

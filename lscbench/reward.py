@@ -1,0 +1,56 @@
+"""The reward of paper eq. 16 with the attribution of methods.md §4 and the units of methods.md §8.3."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lscbench.scenario import ConfigError, Scenario
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Penalty coefficients of eq. 16 (Table I) and the units of the sensing penalty."""
+
+    delta1: float = 20.0
+    """Collision penalty δ1, replacing R(t) for the move that collides."""
+    delta2: float = 10.0
+    """Sensing penalty coefficient δ2, times the shortfall of the episode-average SNR."""
+    penalty_units: str = "linear"
+    """``linear`` (spec §8.3) or ``db``: the units of Γ_min − average SNR."""
+
+    def __post_init__(self) -> None:
+        for name in ("delta1", "delta2"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+                raise ConfigError(f"{name}: must be a number in [0, inf), got {value!r}")
+        if self.penalty_units not in ("linear", "db"):
+            raise ConfigError(f"penalty_units: must be one of linear, db, got {self.penalty_units!r}")
+
+
+def sensing_shortfall(snr: np.ndarray, scenario: Scenario, units: str) -> np.ndarray:
+    """max(0, Γ_min − average SNR) over per-slot SNRs (..., T) linear → (...), in linear or dB units."""
+    avg = np.mean(snr, axis=-1)
+    if units == "linear":
+        return np.maximum(scenario.snr_min_lin - avg, 0.0)
+    with np.errstate(divide="ignore"):
+        avg_db = 10.0 * np.log10(avg)
+    return np.maximum(scenario.snr_min - avg_db, 0.0)
+
+
+def immediate_rewards(rate: np.ndarray, collided: np.ndarray, config: RewardConfig) -> np.ndarray:
+    """R(t), or −δ1 where slot t's move collides: (...) → (...)."""
+    return np.where(collided, -config.delta1, rate)
+
+
+def episode_rewards(
+    rate: np.ndarray, collided: np.ndarray, snr: np.ndarray, scenario: Scenario, config: RewardConfig
+) -> np.ndarray:
+    """Per-slot rewards r_0 … r_{T−1} of eq. 16 (..., T), known once the episode ends.
+
+    rate: (..., T) bps/Hz; collided: bool (..., T), the move of slot t; snr: (..., T) linear.
+    Every slot loses δ2 · shortfall when the average requirement is unmet.
+    """
+    penalty = config.delta2 * sensing_shortfall(snr, scenario, config.penalty_units)
+    return immediate_rewards(rate, collided, config) - penalty[..., None]
