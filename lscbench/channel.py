@@ -27,9 +27,16 @@ def path_gain(distance: np.ndarray, scenario: Scenario) -> np.ndarray:
 
 
 def steering_vector(cos_psi: np.ndarray, n_antennas: int, spacing: float) -> np.ndarray:
-    """ULA steering vector c_n = exp(j 2π (d/λ) n cos ψ), n = 0 … N−1: (...) → complex (..., N)."""
-    n = np.arange(n_antennas)
-    return np.exp(1j * 2.0 * np.pi * spacing * np.asarray(cos_psi)[..., None] * n)
+    """ULA steering vector c_n = exp(j 2π (d/λ) n cos ψ), n = 0 … N−1: (...) → complex (..., N).
+
+    Built as powers of the inter-element phasor, which costs one complex exponential per node, not per antenna.
+    """
+    cos_psi = np.asarray(cos_psi, dtype=float)
+    phasor = np.exp(1j * 2.0 * np.pi * spacing * cos_psi)
+    factors = np.empty(cos_psi.shape + (n_antennas,), dtype=complex)
+    factors[..., 0] = 1.0
+    factors[..., 1:] = phasor[..., None]
+    return np.cumprod(factors, axis=-1)
 
 
 def channel_vector(xyz: np.ndarray, scenario: Scenario) -> np.ndarray:

@@ -32,12 +32,16 @@ def collision_violations(positions: np.ndarray, altitude: float, target: np.ndar
     """Violations at each time: unordered UAV pairs closer than D_min plus UAVs closer than D_min to the target.
 
     positions (..., M, 2), target (..., 3) → int (...). Applied to (..., T+1, M, 2) it counts per slot.
+    All UAVs fly at ``altitude``, so UAV–UAV distances are horizontal; squared distances avoid square roots.
     """
     m = positions.shape[-2]
-    upper = np.triu(np.ones((m, m), dtype=bool), k=1)
-    close_pairs = (pairwise_uav_distances(positions, altitude) < d_min) & upper
-    close_target = target_distances(positions, altitude, target) < d_min
-    return np.sum(close_pairs, axis=(-2, -1)) + np.sum(close_target, axis=-1)
+    i, j = np.triu_indices(m, k=1)
+    pair = positions[..., i, :] - positions[..., j, :]
+    close_pairs = pair[..., 0] ** 2 + pair[..., 1] ** 2 < d_min**2
+    to_target = positions - target[..., None, :2]
+    dz2 = (altitude - target[..., 2:3]) ** 2
+    close_target = to_target[..., 0] ** 2 + to_target[..., 1] ** 2 + dz2 < d_min**2
+    return np.sum(close_pairs, axis=-1) + np.sum(close_target, axis=-1)
 
 
 def collided_moves(positions: np.ndarray, altitude: float, target: np.ndarray, d_min: float) -> np.ndarray:

@@ -61,20 +61,25 @@ def encode_state(
     Hc: complex (..., N, M); hs: complex (..., N); positions U(t): (..., M, 2) m.
     ``mission`` = (uav_end (..., M, 2), t) appends the offsets u^F − u(t) and (T − t)/T (``observe_mission``).
     """
-    batch = Hc.shape[:-2]
+    batch, (n, m) = Hc.shape[:-2], Hc.shape[-2:]
     Hs = hs[..., :, None] * hs[..., None, :]
+    out = np.empty(batch + (state_dim(scenario, mission is not None),), dtype=np.float32)
     blocks = [
-        scale.channel * Hc.real.reshape(batch + (-1,)),
-        scale.channel * Hc.imag.reshape(batch + (-1,)),
-        scale.sensing * Hs.real.reshape(batch + (-1,)),
-        scale.sensing * Hs.imag.reshape(batch + (-1,)),
-        scale.position * positions.reshape(batch + (-1,)),
+        (scale.channel, Hc.real, n * m),
+        (scale.channel, Hc.imag, n * m),
+        (scale.sensing, Hs.real, n * n),
+        (scale.sensing, Hs.imag, n * n),
+        (scale.position, positions, 2 * m),
     ]
     if mission is not None:
         uav_end, t = mission
-        remaining = np.full(batch + (1,), (scenario.n_slots - t) / scenario.n_slots)
-        blocks += [scale.offset * (uav_end - positions).reshape(batch + (-1,)), remaining]
-    return np.concatenate(blocks, axis=-1).astype(np.float32)
+        blocks.append((scale.offset, uav_end - positions, 2 * m))
+        out[..., -1] = (scenario.n_slots - t) / scenario.n_slots
+    start = 0
+    for factor, block, size in blocks:
+        np.multiply(factor, block.reshape(batch + (size,)), out=out[..., start : start + size], casting="unsafe")
+        start += size
+    return out
 
 
 def decode_action(y: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -86,10 +91,12 @@ def decode_action(y: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, np.nda
     y = np.asarray(y, dtype=float)
     batch = y.shape[:-1]
     nm, nn = n * m, n * n
-    Ac = (y[..., :nm] + 1j * y[..., nm : 2 * nm]).reshape(batch + (n, m))
-    As = (y[..., 2 * nm : 2 * nm + nn] + 1j * y[..., 2 * nm + nn : 2 * nm + 2 * nn]).reshape(batch + (n, n))
-    W = scale_to_power(np.concatenate([Ac, As], axis=-1), scenario.p_max_w)
-    return W, np.pi * y[..., 2 * nm + 2 * nn :]
+    A = np.empty(batch + (n, m + n), dtype=complex)
+    A.real[..., :m] = y[..., :nm].reshape(batch + (n, m))
+    A.imag[..., :m] = y[..., nm : 2 * nm].reshape(batch + (n, m))
+    A.real[..., m:] = y[..., 2 * nm : 2 * nm + nn].reshape(batch + (n, n))
+    A.imag[..., m:] = y[..., 2 * nm + nn : 2 * nm + 2 * nn].reshape(batch + (n, n))
+    return scale_to_power(A, scenario.p_max_w), np.pi * y[..., 2 * nm + 2 * nn :]
 
 
 def encode_applied_action(W: np.ndarray, headings: np.ndarray, scenario: Scenario) -> np.ndarray:

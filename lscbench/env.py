@@ -13,12 +13,12 @@ import numpy as np
 
 from lscbench.channel import channel_vector, uav_channels
 from lscbench.constraints import collision_violations
-from lscbench.encoding import decode_action, encode_applied_action, encode_state, state_dim, state_scale
+from lscbench.encoding import decode_action, encode_state, state_dim, state_scale
 from lscbench.episodes import Episodes, make_episodes
 from lscbench.mobility import move_uavs, must_fly_straight
 from lscbench.reward import RewardConfig, episode_rewards, immediate_rewards, sensing_shortfall
 from lscbench.scenario import Scenario
-from lscbench.signal import sensing_snr, sum_rate, total_power
+from lscbench.signal import sensing_snr, sum_rate
 
 
 class BatchEnv:
@@ -110,10 +110,8 @@ class BatchEnv:
         info: dict[str, Any] = {
             "rate": rate,
             "snr": snr,
-            "power": total_power(W),
             "collided": collided,
             "straight": straight,
-            "applied_action": encode_applied_action(W, flown, s),
         }
         done = self.t == s.n_slots
         if done:

@@ -67,20 +67,29 @@ def _separated(points: np.ndarray, altitude: float, d_min: float) -> bool:
     return bool(np.all(dist[np.triu_indices(len(points), k=1)] >= d_min))
 
 
-def draw_uav_endpoints(scenario: Scenario, q0: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Starts and ends (M, 2) in metres, redrawn together until starts are pairwise ≥ D_min apart, ends likewise,
-    and every start is ≥ D_min from q(0) (3-D distances)."""
+def _draw_separated(rng: np.random.Generator, box, scenario: Scenario, accept) -> np.ndarray:
     s = scenario
     for _ in range(MAX_REDRAWS):
-        start = _uniform_in_box(rng, s.uav_start_box, s.n_uavs)
-        end = _uniform_in_box(rng, s.uav_end_box, s.n_uavs)
-        clear_of_target = np.all(np.linalg.norm(uav_xyz(start, s.uav_altitude) - q0, axis=-1) >= s.d_min)
-        if clear_of_target and _separated(start, s.uav_altitude, s.d_min) and _separated(end, s.uav_altitude, s.d_min):
-            return start, end
+        points = _uniform_in_box(rng, box, s.n_uavs)
+        if _separated(points, s.uav_altitude, s.d_min) and accept(points):
+            return points
     raise ConfigError(
-        f"d_min: no separated start/end points for n_uavs={s.n_uavs} found in {MAX_REDRAWS} draws; "
+        f"d_min: no {s.n_uavs} points at least {s.d_min:g} m apart found in {MAX_REDRAWS} draws; "
         "lower d_min or n_uavs, or enlarge uav_start_box / uav_end_box"
     )
+
+
+def draw_uav_endpoints(scenario: Scenario, q0: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Starts, then ends, (M, 2) in metres, each redrawn from ``rng`` until its points are pairwise ≥ D_min
+    apart; starts must also be ≥ D_min from q(0) (3-D distances)."""
+    s = scenario
+
+    def clear_of_target(start: np.ndarray) -> bool:
+        return bool(np.all(np.linalg.norm(uav_xyz(start, s.uav_altitude) - q0, axis=-1) >= s.d_min))
+
+    start = _draw_separated(rng, s.uav_start_box, s, clear_of_target)
+    end = _draw_separated(rng, s.uav_end_box, s, lambda points: True)
+    return start, end
 
 
 @dataclass(frozen=True)

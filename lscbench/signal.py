@@ -53,7 +53,7 @@ def sensing_snr(hs: np.ndarray, W: np.ndarray, noise_power: float, gain: float) 
     hs: complex (..., N); W: complex (..., N, K); ``gain`` is G_s, linear.
     Since H_s is rank one, ‖H_s W‖_F² = ‖h_s‖² · ‖h_s^T W‖².
     """
-    proj = np.einsum("...n,...nk->...k", hs, W)
+    proj = (hs[..., None, :] @ W)[..., 0, :]
     energy = np.sum(np.abs(hs) ** 2, axis=-1) * np.sum(proj.real**2 + proj.imag**2, axis=-1)
     return gain * energy / noise_power
 

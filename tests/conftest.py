@@ -1,0 +1,16 @@
+import numpy as np
+import pytest
+from hypothesis import settings
+
+# Property tests draw the same examples on every run, so CI is not flaky.
+settings.register_profile("lscbench", derandomize=True, deadline=None, max_examples=60)
+settings.load_profile("lscbench")
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261213)
+
+
+def random_complex(rng, shape):
+    return rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
