@@ -17,10 +17,10 @@ def path_gain(distance: np.ndarray, scenario: Scenario) -> np.ndarray:
     """Linear power gain ω at ``distance`` (m), same shape.
 
     ω = L_0 (d / D_0)^(−ς) (system-model §9.2); with ``path_loss_on_squared_distance`` the paper's literal
-    eq. 7, ω = L_0 D_0 / (d²)^ς.
+    eq. 7, ω = L_0 D_0 / (d²)^ς. Written with plain arithmetic so that it also accepts CasADi expressions.
     """
     s = scenario
-    d = np.asarray(distance, dtype=float)
+    d = distance
     if s.path_loss_on_squared_distance:
         return s.ref_path_loss_lin * s.ref_distance / (d**2) ** s.path_loss_exponent
     return s.ref_path_loss_lin * (d / s.ref_distance) ** (-s.path_loss_exponent)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from datetime import datetime, timezone
@@ -66,11 +67,11 @@ def plan_units(args: argparse.Namespace) -> tuple[Scenario, list[Unit], dict]:
         raise ConfigError(f"--device: must be cpu, cuda or cuda:N, got {args.device!r}")
     runs = args.runs or profile.runs
     units = [
-        Unit(name, run, scenario, args.episodes, args.seed, profile.training_episodes, args.device)
+        Unit(name, run, scenario, args.episodes, args.seed, profile, args.device)
         for name in names
         for run in range(runs if methods.get(name).learning else 1)  # runs differ only in training seeds
     ]
-    return scenario, units, {"name": profile.name, "training_episodes": profile.training_episodes, "runs": runs}
+    return scenario, units, dict(dataclasses.asdict(profile), runs=runs)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -120,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
             "machine": machine(),
             "started": started.isoformat(),
             "finished": datetime.now(timezone.utc).isoformat(),
+            "fitted": {f"{r.unit.method}/run{r.unit.run}": r.fitted for r in results if r.fitted},
             "errors": errors,
         },
     )

@@ -24,8 +24,10 @@ from lscbench.constraints import (
 from lscbench.env import BatchEnv
 from lscbench.episodes import Episodes, make_episodes
 from lscbench.methods.base import CausalMethod, FitContext, Method, Mission, OracleMethod, Plan, SlotState
+from lscbench.profiles import Profile
 from lscbench.scenario import Scenario, linear_to_db
 from lscbench.signal import sensing_snr, sum_rate, total_power
+from solvers.dpc import dpc_bound
 
 # Method randomness uses spawn-key code 2; episode streams use the split codes 0 and 1.
 METHOD_STREAM = 2
@@ -40,7 +42,7 @@ class Unit:
     scenario: Scenario
     n_episodes: int
     seed: int
-    training_episodes: int
+    profile: Profile
     device: str = "cpu"
 
 
@@ -54,6 +56,7 @@ class UnitResult:
     curves: list[dict[str, Any]] = field(default_factory=list)
     errors: list[dict[str, Any]] = field(default_factory=list)
     train_s: float = 0.0
+    fitted: dict[str, Any] = field(default_factory=dict)
 
 
 def method_rng(seed: int, run: int, episode: int) -> np.random.Generator:
@@ -67,7 +70,8 @@ def score_trajectory(
     """The record of system-model §7 for row ``row`` of ``episodes``, and its per-slot arrays.
 
     positions: u(0 … T) (T+1, M, 2) m; W: (T, N, M+N) complex. Returns the record (without decide_ms) and
-    ``rate``, ``snr`` (linear), ``power`` (W), each (T,).
+    ``rate``, ``snr`` (linear), ``power`` (W) and ``bound``, the DPC sum capacity on this trajectory, each (T,).
+    ``bf_efficiency`` = sum_rate / Σ_t bound(t) (methods.md §2).
     """
     s = scenario
     target = episodes.target[row]
@@ -84,11 +88,13 @@ def score_trajectory(
         "speed_ok": bool(speed_met(positions, s.uav_speed)),
         "sensing_ok": bool(sensing_met(snr, s.snr_min_lin, s.sensing_constraint)),
     }
+    bound = dpc_bound(positions[:-1], s)
+    record["bf_efficiency"] = float(record["sum_rate"] / np.sum(bound))
     record["feasible"] = bool(
         record["mission_ok"] and record["n_collisions"] == 0 and record["power_ok"]
         and record["speed_ok"] and record["sensing_ok"]
     )
-    return record, {"rate": rate, "snr": snr, "power": total_power(W)}
+    return record, {"rate": rate, "snr": snr, "power": total_power(W), "bound": bound}
 
 
 def rollout_causal(
@@ -191,8 +197,10 @@ def run_unit(unit: Unit, on_episode: Callable[[], None] = lambda: None) -> UnitR
     fit_error = None
     tic = time.perf_counter()
     try:
-        context = FitContext(unit.run, unit.seed + unit.run, unit.training_episodes, unit.device)
+        p = unit.profile
+        context = FitContext(unit.run, unit.seed + unit.run, p.training_episodes, p.fit_episodes, unit.device)
         result.curves = [dict(r, method=unit.method, run=unit.run) for r in method.fit(s, context)]
+        result.fitted = method.fitted_parameters()
     except Exception:
         fit_error = traceback.format_exc()
         result.errors.append({"method": unit.method, "run": unit.run, "stage": "fit", "traceback": fit_error})
@@ -228,7 +236,7 @@ def failed_record() -> dict[str, Any]:
     """The §7 record of an episode whose method failed: no metrics, nothing met."""
     nan = float("nan")
     return {
-        "sum_rate": nan, "mean_rate": nan, "sensing_snr_db": nan, "min_slot_snr_db": nan,
+        "sum_rate": nan, "mean_rate": nan, "sensing_snr_db": nan, "min_slot_snr_db": nan, "bf_efficiency": nan,
         "mission_ok": False, "n_collisions": -1, "power_ok": False, "speed_ok": False,
         "sensing_ok": False, "feasible": False,
     }

@@ -29,6 +29,14 @@ def straight_step(u: np.ndarray, u_end: np.ndarray, speed: float) -> np.ndarray:
     return np.where(arrives, u_end, moved)
 
 
+def straight_flight_path(u_start: np.ndarray, u_end: np.ndarray, n_slots: int, speed: float) -> np.ndarray:
+    """Positions u(0 … T) of straight flights from u^I to u^F: (..., M, 2) → (..., T+1, M, 2)."""
+    path = [np.asarray(u_start, dtype=float)]
+    for _ in range(n_slots):
+        path.append(straight_step(path[-1], u_end, speed))
+    return np.stack(path, axis=-3)
+
+
 def straight_heading(u: np.ndarray, u_end: np.ndarray) -> np.ndarray:
     """Heading (radians, in (−π, π]) of the straight flight from u to u^F; 0 for a UAV already there."""
     offset = u_end - u

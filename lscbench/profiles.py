@@ -13,13 +13,17 @@ class Profile:
 
     name: str
     training_episodes: int
+    """Train-split episodes a learning method may use (methods.md §7)."""
     runs: int
+    """Runs (training seeds) per learning method."""
+    fit_episodes: int
+    """Train-split episodes on which the SCA-based methods fit λ; each costs a λ search of per-slot SCA."""
 
 
 PROFILES = {
-    "smoke": Profile("smoke", training_episodes=20, runs=1),
-    "quick": Profile("quick", training_episodes=300, runs=2),
-    "paper": Profile("paper", training_episodes=5000, runs=20),
+    "smoke": Profile("smoke", training_episodes=20, runs=1, fit_episodes=2),
+    "quick": Profile("quick", training_episodes=300, runs=2, fit_episodes=8),
+    "paper": Profile("paper", training_episodes=5000, runs=20, fit_episodes=40),
 }
 
 

@@ -20,7 +20,7 @@ def summary_table(episodes: pd.DataFrame, train_s: dict[str, float]) -> pd.DataF
     """One row per method, in order of appearance.
 
     Columns: mean and IQM of sum_rate (over runs × episodes), the normalised score against ``random`` and
-    ``sca`` when both ran, mean sensing_snr_db, the percentage of episodes meeting each constraint (collision-free
+    ``sca`` when both ran, mean bf_efficiency, mean sensing_snr_db, the percentage of episodes meeting each constraint (collision-free
     included) and all of them, median decide_ms, total training seconds, and the count of failed episodes.
     """
     rows = []
@@ -31,6 +31,7 @@ def summary_table(episodes: pd.DataFrame, train_s: dict[str, float]) -> pd.DataF
             "episodes": len(group),
             "sum_rate_mean": ok["sum_rate"].mean(),
             "sum_rate_iqm": iqm(ok["sum_rate"]),
+            "bf_efficiency": ok["bf_efficiency"].mean(),
             "sensing_snr_db": ok["sensing_snr_db"].mean(),
             "collision_free_%": 100.0 * float(np.mean(group["n_collisions"] == 0)),
         }

@@ -10,6 +10,7 @@ from lscbench import Scenario, compare, make_episodes, methods
 from lscbench.evaluate import Unit, run_unit, score_trajectory
 from lscbench.executors import run_local
 from lscbench.methods.base import CausalMethod, Decision
+from lscbench.profiles import PROFILES
 
 
 def test_compare_random_writes_results(tmp_path):
@@ -54,7 +55,7 @@ def test_bad_input_is_one_line_without_traceback(tmp_path):
 
 def test_process_pool_gives_the_same_records_as_in_process():
     s = Scenario.preset("default").replace(n_slots=36)
-    units = [Unit("random", run, s, 3, 4, 0) for run in (0, 1)]
+    units = [Unit("random", run, s, 3, 4, PROFILES["smoke"]) for run in (0, 1)]
     columns = ["method", "run", "episode", "episode_hash", "sum_rate", "sensing_snr_db", "n_collisions"]
     frames = []
     for jobs in (1, 2):
@@ -100,7 +101,7 @@ class ExplodingMethod(CausalMethod):
 
 def test_a_failing_method_is_recorded_and_the_run_goes_on(monkeypatch):
     monkeypatch.setitem(methods.registry._REGISTRY, ExplodingMethod.name, ExplodingMethod)
-    result = run_unit(Unit(ExplodingMethod.name, 0, Scenario.preset("default"), 2, 0, 0))
+    result = run_unit(Unit(ExplodingMethod.name, 0, Scenario.preset("default"), 2, 0, PROFILES["smoke"]))
     assert [r["status"] for r in result.episodes] == ["error", "error"]
     assert len(result.errors) == 2 and "solver diverged" in result.errors[0]["traceback"]
     assert not any(r["feasible"] for r in result.episodes)

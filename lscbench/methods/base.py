@@ -61,6 +61,8 @@ class FitContext:
     """Training seed = base seed + run."""
     training_episodes: int
     """The profile's training budget, in train-split episodes."""
+    fit_episodes: int = 8
+    """The profile's budget for the model-based fits that solve SCA on train episodes."""
     device: str = "cpu"
     """Torch device for learning methods."""
 
@@ -83,6 +85,10 @@ class Method:
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         """Prepare on the train split; returns one training record per training episode (none by default)."""
         return []
+
+    def fitted_parameters(self) -> dict:
+        """Values fitted on the train split (λ, ρ, …), recorded in meta.json."""
+        return {}
 
 
 class CausalMethod(Method):

@@ -1,0 +1,153 @@
+"""Trajectory optimisation for given beamformers and a known target path (methods.md §3), in CasADi + IPOPT.
+
+Decision variables: the UAV positions u_m(1 … T−1); u_m(0) = u^I and u_m(T) = u^F are fixed.
+Objective: Σ_{t=0}^{T−1} R(t), with W(t) fixed. Constraints: ‖u_m(t+1) − u_m(t)‖² ≤ v² (a relaxation of constant
+speed), and squared-distance collision constraints ≥ D_min² against the other UAVs and against q(t).
+
+The NLP is built once per (scenario, T, N, M) with SX symbols (so IPOPT gets exact, expanded derivatives) and
+re-solved with the beamformers, the target path and the end points as parameters.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from lscbench.channel import path_gain
+from lscbench.scenario import Scenario
+
+# IPOPT meets constraints to its tolerance; tightening them by this much keeps the harness's checks exact.
+MARGIN = 1e-7
+
+
+@dataclass
+class TrajectoryResult:
+    """positions u(0 … T) (T+1, M, 2) m; objective Σ_t R(t) in bps/Hz; IPOPT's status and wall time."""
+
+    positions: np.ndarray
+    objective: float
+    status: str
+    success: bool
+    wall_s: float
+
+
+def symbolic_sum_rate(u, W_re, W_im, scenario: Scenario):
+    """Σ_m log2(1 + SINR_m) for one slot as a CasADi expression.
+
+    u: list of M (x, y) pairs of SX; W_re, W_im: numeric-shaped SX matrices (N, M+N) of W/σ_m.
+    The same physics as lscbench.channel and lscbench.signal, written with real arithmetic for CasADi.
+    """
+    s = scenario
+    n, k_total = W_re.shape
+    bx, by = s.gbs_xy
+    rate = 0
+    for m, (x, y) in enumerate(u):
+        d2 = (x - bx) ** 2 + (y - by) ** 2 + s.uav_altitude**2
+        d = ca.sqrt(d2)
+        amplitude = ca.sqrt(path_gain(d, s))
+        theta = 2 * np.pi * s.antenna_spacing * s.uav_altitude / d
+        phasors = [(ca.cos(theta * a), ca.sin(theta * a)) for a in range(n)]
+        gains = []
+        for k in range(k_total):
+            re = 0
+            im = 0
+            for a, (c, sn) in enumerate(phasors):
+                re += c * W_re[a, k] - sn * W_im[a, k]
+                im += c * W_im[a, k] + sn * W_re[a, k]
+            gains.append(amplitude**2 * (re**2 + im**2))
+        received = ca.sum1(ca.vertcat(*gains))
+        rate += (ca.log(1 + received) - ca.log(1 + received - gains[m])) / np.log(2)
+    return rate
+
+
+class TrajectoryNLP:
+    """The compiled NLP for one scenario."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        s = scenario
+        self.scenario = s
+        T, M, N = s.n_slots, s.n_uavs, s.n_antennas
+        K = M + N
+        x = ca.SX.sym("u", (T - 1) * M * 2)
+        W_re = ca.SX.sym("W_re", T * N * K)
+        W_im = ca.SX.sym("W_im", T * N * K)
+        target = ca.SX.sym("q", (T + 1) * 3)
+        start = ca.SX.sym("start", M * 2)
+        end = ca.SX.sym("end", M * 2)
+
+        def pos(t, m):
+            if t == 0:
+                return start[2 * m], start[2 * m + 1]
+            if t == T:
+                return end[2 * m], end[2 * m + 1]
+            i = ((t - 1) * M + m) * 2
+            return x[i], x[i + 1]
+
+        objective = 0
+        for t in range(T):
+            block = slice(t * N * K, (t + 1) * N * K)
+            Wr = ca.reshape(W_re[block], K, N).T  # row-major (N, K) data
+            Wi = ca.reshape(W_im[block], K, N).T
+            objective += symbolic_sum_rate([pos(t, m) for m in range(M)], Wr, Wi, s)
+
+        speed2 = (s.uav_speed * (1 - MARGIN)) ** 2
+        dmin2 = (s.d_min * (1 + MARGIN)) ** 2
+        g = []
+        for t in range(T):
+            for m in range(M):
+                (x0, y0), (x1, y1) = pos(t, m), pos(t + 1, m)
+                g.append((x1 - x0) ** 2 + (y1 - y0) ** 2 - speed2)
+        for t in range(1, T):
+            qx, qy, qz = target[3 * t], target[3 * t + 1], target[3 * t + 2]
+            for m in range(M):
+                xm, ym = pos(t, m)
+                for i in range(m + 1, M):
+                    xi, yi = pos(t, i)
+                    g.append(dmin2 - (xm - xi) ** 2 - (ym - yi) ** 2)
+                g.append(dmin2 - (xm - qx) ** 2 - (ym - qy) ** 2 - (s.uav_altitude - qz) ** 2)
+        self.n_constraints = len(g)
+        nlp = {"x": x, "p": ca.vertcat(W_re, W_im, target, start, end), "f": -objective, "g": ca.vertcat(*g)}
+        options = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": 300,
+            "ipopt.tol": 1e-8,
+            "ipopt.constr_viol_tol": 1e-9,
+        }
+        self.solver = ca.nlpsol("trajectory", "ipopt", nlp, options)
+
+    def solve(self, W: np.ndarray, target: np.ndarray, positions0: np.ndarray) -> TrajectoryResult:
+        """Optimise positions for beamformers W (T, N, M+N) and target path (T+1, 3), starting from positions0
+        (T+1, M, 2), whose first and last rows are the fixed end points."""
+        s = self.scenario
+        tic = time.perf_counter()
+        Wn = W / np.sqrt(s.noise_uav_w)
+        params = np.concatenate(
+            [Wn.real.ravel(), Wn.imag.ravel(), target.ravel(), positions0[0].ravel(), positions0[-1].ravel()]
+        )
+        out = self.solver(x0=positions0[1:-1].ravel(), p=params, lbg=-np.inf, ubg=0.0)
+        stats = self.solver.stats()
+        positions = positions0.copy()
+        positions[1:-1] = np.asarray(out["x"]).reshape(s.n_slots - 1, s.n_uavs, 2)
+        return TrajectoryResult(
+            positions=positions,
+            objective=-float(out["f"]),
+            status=str(stats.get("return_status", "unknown")),
+            success=bool(stats.get("success", False)),
+            wall_s=time.perf_counter() - tic,
+        )
+
+
+_COMPILED: dict[str, TrajectoryNLP] = {}
+
+
+def trajectory_nlp(scenario: Scenario) -> TrajectoryNLP:
+    """The cached NLP of ``scenario`` (built once per scenario, hence once per shape)."""
+    key = scenario.content_hash()
+    if key not in _COMPILED:
+        _COMPILED[key] = TrajectoryNLP(scenario)
+    return _COMPILED[key]
