@@ -1,4 +1,4 @@
-"""``python -m lscbench.bench env``: speed benchmarks. They print their figures and the machine they ran on.
+"""``python -m lscbench.bench env|solvers``: speed benchmarks. They print their figures and the machine they ran on.
 
 Timings are best-of-``repeats`` wall times; compare ratios measured in one run, since machines are noisy.
 """
@@ -57,16 +57,55 @@ def bench_env(scenario: Scenario, repeats: int) -> dict[str, float]:
     return results
 
 
+def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str]:
+    """Median times of one SCA iteration (CVXPY and Clarabel apart), one slot, and one ``sca`` episode."""
+    from lscbench.episodes import straight_flight_channels
+    from lscbench.methods.model_based import SCAOracle
+    from solvers.sca import solve_slot
+
+    s = scenario
+    episodes = make_episodes(s, max(n_episodes, 1), seed=0, split="eval")
+    Hc, hs = straight_flight_channels(s, episodes)
+    solve_slot(Hc[0, 0], hs[0, 0], s, lam=1.0)  # the first call compiles the problem
+    per_iter_cvxpy, per_iter_solver, per_slot = [], [], []
+    for k in range(n_slots):
+        i, t = divmod(k, s.n_slots)
+        result = solve_slot(Hc[i % len(Hc), t], hs[i % len(Hc), t], s, lam=1.0)
+        per_iter_cvxpy.append(result.cvxpy_s / result.iterations)
+        per_iter_solver.append(result.solver_s / result.iterations)
+        per_slot.append(result.wall_s)
+    lines = [
+        f"SCA iteration (median of {n_slots} slots): {1e3 * np.median(np.add(per_iter_cvxpy, per_iter_solver)):.1f} ms"
+        f" = CVXPY {1e3 * np.median(per_iter_cvxpy):.1f} ms + Clarabel {1e3 * np.median(per_iter_solver):.1f} ms"
+        "   (target <= 30 ms, CVXPY < solver)",
+        f"SCA slot (median): {1e3 * np.median(per_slot):.0f} ms",
+    ]
+    oracle, walls = SCAOracle(), []
+    for i in range(n_episodes):
+        tic = time.perf_counter()
+        oracle.plan(s, episodes.select([i]), np.random.default_rng(i))
+        walls.append(time.perf_counter() - tic)
+    if walls:
+        lines.append(f"sca episode (median of {n_episodes}, T={s.n_slots}): {np.median(walls):.1f} s   (target <= 60 s)")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lscbench.bench", description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["env"], help="which benchmark")
+    parser.add_argument("what", choices=["env", "solvers"], help="which benchmark")
     parser.add_argument("--scenario", default="default")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=3, help="env: best of this many timings")
+    parser.add_argument("--slots", type=int, default=40, help="solvers: slots timed")
+    parser.add_argument("--sca-episodes", type=int, default=2, help="solvers: sca episodes timed")
     args = parser.parse_args(argv)
     scenario = Scenario.from_name_or_path(args.scenario)
     m = machine()
     print(f"machine: {m['platform']}, {m['processor']}, {m['cpus']} CPUs, Python {m['python']}")
     print(f"scenario: {args.scenario} (N={scenario.n_antennas}, M={scenario.n_uavs}, T={scenario.n_slots})")
+    if args.what == "solvers":
+        for line in bench_solvers(scenario, args.slots, args.sca_episodes):
+            print(line, flush=True)
+        return 0
     results = bench_env(scenario, args.repeats)
     base = results["LSCEnv loop"]
     for name, rate in results.items():

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lscbench.channel import uav_xyz
+from lscbench.channel import channel_vector, uav_channels, uav_xyz
 from lscbench.constraints import pairwise_uav_distances
-from lscbench.mobility import gauss_markov_angles, target_path
+from lscbench.mobility import gauss_markov_angles, straight_flight_path, target_path
 from lscbench.scenario import ConfigError, Scenario
 
 SPLITS = {"train": 0, "eval": 1}
@@ -143,3 +143,10 @@ def make_episodes(scenario: Scenario, n: int, seed: int = 0, split: str = "eval"
         starts.append(start)
         ends.append(end)
     return Episodes(scenario, int(seed), split, index, np.stack(starts), np.stack(ends), np.stack(targets))
+
+
+def straight_flight_channels(scenario: Scenario, episodes: Episodes) -> tuple[np.ndarray, np.ndarray]:
+    """Channels of straight flights: H_c (n, T, N, M) and h_s (n, T, N) for slots 0 … T−1."""
+    s = scenario
+    positions = straight_flight_path(episodes.uav_start, episodes.uav_end, s.n_slots, s.uav_speed)
+    return uav_channels(positions[:, :-1], s), channel_vector(episodes.target[:, :-1], s)

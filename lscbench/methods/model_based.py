@@ -11,7 +11,7 @@ import numpy as np
 
 from lscbench.channel import channel_vector, uav_channels
 from lscbench.constraints import collision_violations, sensing_met, speed_met
-from lscbench.episodes import Episodes, make_episodes
+from lscbench.episodes import Episodes, make_episodes, straight_flight_channels
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, OracleMethod, Plan, SlotState
 from lscbench.methods.registry import register
 from lscbench.mobility import straight_flight_path
@@ -40,13 +40,6 @@ def smallest_covering(thresholds: np.ndarray, coverage: float = FIT_COVERAGE) ->
     return float(finite[-1]) if len(finite) else 0.0
 
 
-def straight_channels(scenario: Scenario, episodes: Episodes) -> tuple[np.ndarray, np.ndarray]:
-    """Channels of straight flights: Hc (n, T, N, M) and hs (n, T, N) for slots 0 … T−1."""
-    s = scenario
-    positions = straight_flight_path(episodes.uav_start, episodes.uav_end, s.n_slots, s.uav_speed)
-    return uav_channels(positions[:, :-1], s), channel_vector(episodes.target[:, :-1], s)
-
-
 def zf_share_beams(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario, share: float) -> np.ndarray:
     """[√(1−ρ) W_c, √ρ W_s]: RZF communication beams and the matched sensing beam, each normalised to P_max
     (so the RZF regulariser uses the full budget and SNR is linear in ρ). (..., N, M), (..., N) → (..., N, M+N)."""
@@ -68,7 +61,7 @@ class StraightZF(CausalMethod):
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         s = scenario
         episodes = make_episodes(s, context.training_episodes, seed=context.seed, split="train")
-        Hc, hs = straight_channels(s, episodes)
+        Hc, hs = straight_flight_channels(s, episodes)
         # SNR is linear in ρ: SNR(ρ) = (1−ρ)·a + ρ·b, per slot.
         snr = lambda share: sensing_snr(hs, zf_share_beams(Hc, hs, s, share), s.noise_gbs_w, s.sensing_gain_lin)  # noqa: E731
         a, b = snr(0.0), snr(1.0)
@@ -132,7 +125,7 @@ class SCAStraight(CausalMethod):
         if per_slot_target(s) is not None:
             return []
         episodes = make_episodes(s, context.fit_episodes, seed=context.seed, split="train")
-        Hc, hs = straight_channels(s, episodes)
+        Hc, hs = straight_flight_channels(s, episodes)
         thresholds = []
         for i in range(len(episodes)):
             beams, regime = fit_episode_beams(Hc[i], hs[i], s)
