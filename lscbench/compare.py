@@ -28,8 +28,8 @@ from lscbench.results import (
 from lscbench.scenario import ConfigError, Scenario
 from lscbench.stats import summary_table, to_markdown
 
-# The final default is deeplsc,sca,ac2 (harness §1); until those methods land, the default is what exists.
-DEFAULT_METHODS = "random"
+# The final default is deeplsc,sca,ac2 (harness §1); until the learning methods land, it is what exists.
+DEFAULT_METHODS = "random,straight-zf,sca-straight,sca"
 
 
 def build_parser() -> argparse.ArgumentParser:

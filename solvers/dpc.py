@@ -45,7 +45,7 @@ def dpc_sum_capacity(Hc: np.ndarray, scenario: Scenario) -> float:
         h = Hc[:, k]
         compiled.G[k].value = real_form(scale * np.outer(np.conj(h), h))
     try:
-        compiled.problem.solve(solver=cp.CLARABEL)
+        compiled.problem.solve(solver=cp.CLARABEL, warm_start=False)  # see solvers.sca: no in-place updates
     except cp.error.SolverError:
         return float("nan")
     if compiled.problem.status not in ("optimal", "optimal_inaccurate"):

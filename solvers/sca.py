@@ -56,14 +56,13 @@ class SCAResult:
     recovery_min_eig: float = 0.0
     """Smallest eigenvalue of ΣR_k + R_s − Σ w_m w_m^H relative to its trace; ≥ 0 up to solver tolerance."""
     covariances: np.ndarray | None = None
-    """Normalised covariances (M+1, N, N), R_s last: a warm start for a neighbouring problem."""
+    """Normalised covariances (M+1, N, N), R_s last (None when no feasible point was found)."""
 
 
 class _CompiledSCA:
     """One SCA iteration's conic problem for a fixed (N, M), with parameters for everything slot-specific."""
 
     def __init__(self, n: int, m: int) -> None:
-        self.n, self.m = n, m
         mat = lambda: cp.Parameter((2 * n, 2 * n))  # noqa: E731
         self.Z = [cp.Variable((2 * n, 2 * n), PSD=True) for _ in range(m + 1)]  # R_1 … R_M, R_s
         self.A = [mat() for _ in range(m)]  # P σ⁻² conj(h_m) h_m^T
@@ -132,7 +131,7 @@ class SlotData:
 def initial_covariances(Hc: np.ndarray, scenario: Scenario) -> np.ndarray:
     """A start for SCA: rank-one covariances of RZF beams with all power on communication, R_s = 0."""
     s = scenario
-    Wc = rzf_beams(Hc, s.noise_uav_w, 1.0)
+    Wc = rzf_beams(Hc, s.noise_uav_w, s.p_max_w) / np.sqrt(s.p_max_w)
     R = np.zeros((s.n_uavs + 1, s.n_antennas, s.n_antennas), dtype=complex)
     R[: s.n_uavs] = np.einsum("im,jm->mij", Wc, np.conj(Wc))
     return R
@@ -210,7 +209,9 @@ def solve_slot(
                 compiled.B[k].value = real_form(beta[k] * data.A[k])
             t0 = time.perf_counter()
             try:
-                compiled.problem.solve(solver=cp.CLARABEL)
+                # A fresh Clarabel each time: updating the cached solver's data in place failed on slots that
+                # a fresh solver solves, after slots of a very different scale (e.g. the paper preset).
+                compiled.problem.solve(solver=cp.CLARABEL, warm_start=False)
                 solver_status = compiled.problem.status
             except cp.error.SolverError as exc:
                 solver_status = f"solver_error: {exc}".splitlines()[0]
