@@ -17,6 +17,7 @@ import casadi as ca
 import numpy as np
 
 from lscbench.channel import path_gain
+from lscbench.constraints import collision_violations, speed_met
 from lscbench.scenario import Scenario
 
 # IPOPT meets constraints to its tolerance; tightening them by this much keeps the harness's checks exact.
@@ -114,7 +115,7 @@ class TrajectoryNLP:
             "print_time": False,
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
-            "ipopt.max_iter": 300,
+            "ipopt.max_iter": 1000,
             "ipopt.tol": 1e-8,
             "ipopt.constr_viol_tol": 1e-9,
         }
@@ -122,24 +123,36 @@ class TrajectoryNLP:
 
     def solve(self, W: np.ndarray, target: np.ndarray, positions0: np.ndarray) -> TrajectoryResult:
         """Optimise positions for beamformers W (T, N, M+N) and target path (T+1, 3), starting from positions0
-        (T+1, M, 2), whose first and last rows are the fixed end points."""
-        s = self.scenario
+        (T+1, M, 2), whose first and last rows are the fixed end points.
+
+        From a start that collides, IPOPT often runs out of iterations; a first solve with W = 0 (no objective,
+        constraints only) then moves the start to a feasible point.
+        """
         tic = time.perf_counter()
+        s = self.scenario
+        start = positions0
+        collisions = collision_violations(positions0[1:-1], s.uav_altitude, target[1:-1], s.d_min)
+        if np.any(collisions) or not speed_met(positions0, s.uav_speed):
+            start, _, _ = self._run(np.zeros_like(W), target, positions0)
+        positions, objective, stats = self._run(W, target, start)
+        return TrajectoryResult(
+            positions=positions,
+            objective=objective,
+            status=str(stats.get("return_status", "unknown")),
+            success=bool(stats.get("success", False)),
+            wall_s=time.perf_counter() - tic,
+        )
+
+    def _run(self, W: np.ndarray, target: np.ndarray, positions0: np.ndarray) -> tuple[np.ndarray, float, dict]:
+        s = self.scenario
         Wn = W / np.sqrt(s.noise_uav_w)
         params = np.concatenate(
             [Wn.real.ravel(), Wn.imag.ravel(), target.ravel(), positions0[0].ravel(), positions0[-1].ravel()]
         )
         out = self.solver(x0=positions0[1:-1].ravel(), p=params, lbg=-np.inf, ubg=0.0)
-        stats = self.solver.stats()
         positions = positions0.copy()
         positions[1:-1] = np.asarray(out["x"]).reshape(s.n_slots - 1, s.n_uavs, 2)
-        return TrajectoryResult(
-            positions=positions,
-            objective=-float(out["f"]),
-            status=str(stats.get("return_status", "unknown")),
-            success=bool(stats.get("success", False)),
-            wall_s=time.perf_counter() - tic,
-        )
+        return positions, -float(out["f"]), self.solver.stats()
 
 
 _COMPILED: dict[str, TrajectoryNLP] = {}

@@ -166,36 +166,35 @@ class SCAOracle(OracleMethod):
         hs = channel_vector(target[:-1], s)
         positions = straight_flight_path(episode.uav_start[0], episode.uav_end[0], s.n_slots, s.uav_speed)
         beams, _ = fit_episode_beams(uav_channels(positions[:-1], s), hs, s)
-        score = self._score(positions, beams.W, hs, s)
+        score = self._score(positions, beams.W, target, hs, s)
         nlp = trajectory_nlp(s)
         for _ in range(self.max_rounds):
             moved = nlp.solve(beams.W, target, positions)
-            if not moved.success or not self._kinematics_ok(moved.positions, target, s):
+            # IPOPT's status is advisory: a step counts when its positions pass the harness's own checks.
+            if not (np.all(np.isfinite(moved.positions)) and speed_met(moved.positions, s.uav_speed)):
                 break
             # The SNR does not depend on the UAVs, so the old beams still meet the requirement on the new path.
-            candidates = [(self._score(moved.positions, beams.W, hs, s), moved.positions, beams)]
+            candidates = [(self._score(moved.positions, beams.W, target, hs, s), moved.positions, beams)]
             Hc = uav_channels(moved.positions[:-1], s)
             refit, _ = fit_episode_beams(Hc, hs, s, hint=beams.lam)
-            candidates.append((self._score(moved.positions, refit.W, hs, s), moved.positions, refit))
+            candidates.append((self._score(moved.positions, refit.W, target, hs, s), moved.positions, refit))
             best_score, best_positions, best_beams = max(candidates, key=lambda c: c[0])
             if best_score <= score:
                 break
-            gain = (best_score[1] - score[1]) / max(abs(score[1]), 1e-12)
+            improved_rate = best_score[:2] == score[:2]
+            gain = (best_score[2] - score[2]) / max(abs(score[2]), 1e-12)
             score, positions, beams = best_score, best_positions, best_beams
-            if gain < self.rel_improvement:
+            if improved_rate and gain < self.rel_improvement:
                 break
         return Plan(positions, beams.W)
 
     @staticmethod
-    def _score(positions: np.ndarray, W: np.ndarray, hs: np.ndarray, scenario: Scenario) -> tuple[bool, float]:
-        """The episode objective as an ordered pair: (sensing requirement met, sum-rate)."""
+    def _score(
+        positions: np.ndarray, W: np.ndarray, target: np.ndarray, hs: np.ndarray, scenario: Scenario
+    ) -> tuple[bool, bool, float]:
+        """The episode objective, ordered: (collision-free, sensing requirement met, sum-rate)."""
         s = scenario
+        collision_free = not np.any(collision_violations(positions, s.uav_altitude, target, s.d_min))
         snr = sensing_snr(hs, W, s.noise_gbs_w, s.sensing_gain_lin)
         met = bool(sensing_met(snr, s.snr_min_lin, s.sensing_constraint))
-        return met, float(np.sum(sum_rate(uav_channels(positions[:-1], s), W, s.noise_uav_w)))
-
-    @staticmethod
-    def _kinematics_ok(positions: np.ndarray, target: np.ndarray, scenario: Scenario) -> bool:
-        s = scenario
-        collisions = collision_violations(positions, s.uav_altitude, target, s.d_min)
-        return bool(speed_met(positions, s.uav_speed) and np.all(collisions[1:-1] == 0))
+        return collision_free, met, float(np.sum(sum_rate(uav_channels(positions[:-1], s), W, s.noise_uav_w)))
