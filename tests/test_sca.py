@@ -112,3 +112,16 @@ def test_lambda_search_meets_the_requirement_with_little_slack():
     assert np.all(total_power(fit.beams.W) <= s.p_max_w * (1 + 1e-6))
     assert least_slack_lambda(Hc, hs, base.replace(snr_min=-100.0)).regime == "free"
     assert least_slack_lambda(Hc, hs, base.replace(sensing_gain_db=0.0)).regime == "infeasible"
+
+
+def test_problems_are_dpp_and_compiled_once_per_shape():
+    from solvers import dpc, sca
+
+    assert sca.compiled_problem(6, 4) is sca.compiled_problem(6, 4)
+    assert sca.compiled_problem(6, 4).problem.is_dcp(dpp=True)
+    s = Scenario.preset("default")
+    Hc, _ = random_slots(s, 1, seed=6)[0]
+    dpc_sum_capacity(Hc, s)
+    compiled = dpc._COMPILED[(6, 4)]
+    dpc_sum_capacity(Hc, s)
+    assert dpc._COMPILED[(6, 4)] is compiled and compiled.problem.is_dcp(dpp=True)
