@@ -171,15 +171,14 @@ def solve_slot(
     scenario: Scenario,
     lam: float = 0.0,
     snr_target: float | None = None,
-    init: np.ndarray | None = None,
     max_iter: int = 30,
     tol: float = 1e-4,
 ) -> SCAResult:
     """SCA beamforming for one slot.
 
-    Hc: complex (N, M); hs: complex (N,); lam: λ ≥ 0; snr_target: Γ_t (linear) or None; init: normalised
-    covariances (M+1, N, N) to start from (default: RZF). Stops when the relative gain falls below ``tol``
-    or after ``max_iter`` iterations. Never raises on solver failure: the status says what happened.
+    Hc: complex (N, M); hs: complex (N,); lam: λ ≥ 0; snr_target: Γ_t (linear) or None. SCA starts from RZF
+    covariances and stops when the relative gain falls below ``tol`` or after ``max_iter`` iterations. Never
+    raises on solver failure: the status says what happened.
     """
     tic = time.perf_counter()
     s = scenario
@@ -187,7 +186,7 @@ def solve_slot(
     data = SlotData.from_channels(Hc, hs, s)
     weight = lam / s.snr_min_lin
     compiled = compiled_problem(n, m)
-    R = initial_covariances(Hc, s) if init is None else np.array(init, dtype=complex)
+    R = initial_covariances(Hc, s)
     best, best_value = R, data.objective(R, weight) if snr_target is None else -np.inf
     trace: list[float] = []
     status, cvxpy_s, solver_s, iterations = "optimal", 0.0, 0.0, 0
