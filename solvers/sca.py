@@ -22,7 +22,7 @@ import cvxpy as cp
 import numpy as np
 
 from lscbench.scenario import Scenario
-from lscbench.signal import sensing_snr, sum_rate
+from lscbench.signal import max_sensing_snr, sensing_snr, sum_rate
 from solvers.beams import matched_sensing_beam, rzf_beams
 from solvers.hermitian import complex_form, psd_part, real_form
 
@@ -191,8 +191,7 @@ def solve_slot(
     trace: list[float] = []
     status, cvxpy_s, solver_s, iterations = "optimal", 0.0, 0.0, 0
 
-    max_snr = float(np.real(np.trace(data.S)))  # all power on conj(h_s)
-    if snr_target is not None and snr_target > max_snr:
+    if snr_target is not None and snr_target > max_sensing_snr(hs, s.p_max_w, s.noise_gbs_w, s.sensing_gain_lin):
         status = "infeasible"
     else:
         compiled.C.value = real_form(weight * data.S)
@@ -330,8 +329,7 @@ def least_slack_lambda(
     def in_band(beams: EpisodeBeams) -> bool:
         return goal <= beams.avg_snr <= goal * (1 + rel_slack)
 
-    best_possible = s.sensing_gain_lin * s.p_max_w * np.sum(np.abs(hs) ** 2, axis=-1) ** 2 / s.noise_gbs_w
-    if np.mean(best_possible) < goal:
+    if np.mean(max_sensing_snr(hs, s.p_max_w, s.noise_gbs_w, s.sensing_gain_lin)) < goal:
         return LambdaFit(evaluate(0.0), "infeasible", evaluations)
 
     below = above = None
