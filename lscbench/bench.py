@@ -1,4 +1,4 @@
-"""``python -m lscbench.bench env|solvers``: speed benchmarks. They print their figures and the machine they ran on.
+"""``python -m lscbench.bench env|solvers|train``: speed benchmarks. They print their figures and the machine they ran on.
 
 Timings are best-of-``repeats`` wall times; compare ratios measured in one run, since machines are noisy.
 """
@@ -90,13 +90,87 @@ def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str
     return lines
 
 
+def update_flops_per_slot(state_dim: int, action_dim: int, hidden: int) -> float:
+    """Estimated FLOPs of one DDPG update per replayed slot, from the layer sizes (matmuls only).
+
+    A forward pass costs 2·3H(I+H) in the GRU and 2·in·out per linear layer; a backward pass with weight
+    gradients twice that, one with input gradients only once. Per slot the update runs the target actor and
+    target critic forward, the critic forward and backward, the actor forward and backward, and the critic
+    again, backward to its input: 4 actor and 6 critic forward-equivalents.
+    """
+    def net(n_in: int, n_out: int) -> float:
+        return 2 * 3 * hidden * (n_in + hidden) + 2 * hidden * hidden + 2 * hidden * n_out
+
+    return 4 * net(state_dim, action_dim) + 6 * net(state_dim + action_dim, 1)
+
+
+def matmul_gflops(rows: int, inner: int, cols: int, repeats: int) -> float:
+    """GFLOP/s of a plain float32 torch matmul (rows × inner) @ (inner × cols), best of ``repeats``."""
+    import torch
+
+    a, b = torch.randn(rows, inner), torch.randn(inner, cols)
+    best = _best_time(lambda: [a @ b for _ in range(20)], repeats) / 20
+    return 2 * rows * inner * cols / best / 1e9
+
+
+def bench_train(scenario: Scenario, omegas: tuple[int, ...], episodes_timed: int, total: int) -> list[str]:
+    """Seconds per ``deeplsc`` training episode (rollout + update) at the given ω, the update's GFLOP/s against
+    a plain matmul of the critic GRU's gate size, and the projection of a ``total``-episode run."""
+    import torch
+
+    from lscbench.agents import SCHEMES, Agent
+    from lscbench.agents.augment import n_permutations
+
+    s, config = scenario, SCHEMES["deeplsc"]
+    agent = Agent(s, config, seed=0)
+    train = make_episodes(s, config.batch_episodes + episodes_timed, seed=0, split="train")
+    for row in range(config.batch_episodes):  # fill the buffer so that every sample is a full mini-batch
+        agent.replay.add(agent.play_training_episode(train.select([row]))[0])
+    flops = update_flops_per_slot(agent.state_dim, agent.action_dim, config.hidden)
+    lines, measured = [f"torch {torch.__version__}, {torch.get_num_threads()} threads"], {}
+    for omega in omegas:
+        rollouts, updates = [], []
+        for k in range(episodes_timed):
+            agent.finished_episodes = omega
+            tic = time.perf_counter()
+            experience, draws, _ = agent.play_training_episode(train.select([config.batch_episodes + k]))
+            rollouts.append(time.perf_counter() - tic)
+            tic = time.perf_counter()
+            stats = agent.update(experience, draws)
+            updates.append(time.perf_counter() - tic)
+        sequences = stats["batch_sequences"]
+        rollout, update = float(np.median(rollouts)), float(np.median(updates))
+        measured[sequences] = (rollout, update)
+        achieved = flops * sequences * s.n_slots / update / 1e9
+        reference = matmul_gflops(sequences, agent.state_dim + agent.action_dim + config.hidden, 3 * config.hidden, 3)
+        lines.append(
+            f"omega={omega:<5} Lambda={stats['augment_copies']:<3} batch={sequences:>5} sequences: "
+            f"{rollout + update:6.3f} s/episode (rollout {rollout:.3f} s, update {update:.3f} s); "
+            f"update {achieved:6.1f} GFLOP/s vs matmul {reference:6.1f} GFLOP/s = {achieved / reference:5.1%}"
+        )
+    (b0, (r0, u0)), (b1, (r1, u1)) = min(measured.items()), max(measured.items())
+    slope = (u1 - u0) / (b1 - b0) if b1 != b0 else 0.0
+    rollout = 0.5 * (r0 + r1)
+    projected = 0.0
+    for omega in range(total):
+        stored = min(omega + 1, config.batch_episodes)
+        batch = stored * (1 + n_permutations(omega, s.n_uavs, config.augment_decay_rate))
+        projected += rollout + max(u0 + slope * (batch - b0), 0.0)
+    lines.append(
+        f"projection: {total} episodes (update time linear in batch through the two points) = "
+        f"{projected / 60:.1f} min   (target <= 45 min)"
+    )
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lscbench.bench", description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["env", "solvers"], help="which benchmark")
+    parser.add_argument("what", choices=["env", "solvers", "train"], help="which benchmark")
     parser.add_argument("--scenario", default="default")
     parser.add_argument("--repeats", type=int, default=3, help="env: best of this many timings")
     parser.add_argument("--slots", type=int, default=40, help="solvers: slots timed")
     parser.add_argument("--sca-episodes", type=int, default=2, help="solvers: sca episodes timed")
+    parser.add_argument("--train-episodes", type=int, default=3, help="train: episodes timed at each omega")
     args = parser.parse_args(argv)
     scenario = Scenario.from_name_or_path(args.scenario)
     m = machine()
@@ -104,6 +178,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"scenario: {args.scenario} (N={scenario.n_antennas}, M={scenario.n_uavs}, T={scenario.n_slots})")
     if args.what == "solvers":
         for line in bench_solvers(scenario, args.slots, args.sca_episodes):
+            print(line, flush=True)
+        return 0
+    if args.what == "train":
+        for line in bench_train(scenario, (0, 3000), args.train_episodes, total=5000):
             print(line, flush=True)
         return 0
     results = bench_env(scenario, args.repeats)

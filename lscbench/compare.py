@@ -6,15 +6,18 @@ import argparse
 import dataclasses
 import os
 import sys
+from collections import deque
+from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
 from lscbench import methods
 from lscbench.evaluate import Unit
-from lscbench.executors import run_local
+from lscbench.executors import Progress, run_local
 from lscbench.profiles import PROFILES, get_profile
 from lscbench.results import (
     check_identical_episodes,
@@ -28,8 +31,8 @@ from lscbench.results import (
 from lscbench.scenario import ConfigError, Scenario
 from lscbench.stats import summary_table, to_markdown
 
-# The final default is deeplsc,sca,ac2 (harness §1); until the learning methods land, it is what exists.
-DEFAULT_METHODS = "random,straight-zf,sca-straight,sca"
+DEFAULT_METHODS = "deeplsc,sca,ac2"  # harness §1
+MOVING_AVERAGE = 200  # training episodes in the moving averages of the progress display (methods.md §6)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -46,6 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (>= 1)")
     parser.add_argument("--device", default="cpu", help="torch device for learning methods: cpu or cuda")
     parser.add_argument("--out", default=None, help="results directory (default: results/<timestamp>)")
+    parser.add_argument("--save-agents", action="store_true",
+                        help="write each trained agent to OUT/agents/<method>-run<run>/ (weights.pt, config.json)")
     return parser
 
 
@@ -54,7 +59,7 @@ def _check_int(name: str, value: int | None, low: int) -> None:
         raise ConfigError(f"--{name}: must be an integer >= {low}, got {value}")
 
 
-def plan_units(args: argparse.Namespace) -> tuple[Scenario, list[Unit], dict]:
+def plan_units(args: argparse.Namespace, out: Path) -> tuple[Scenario, list[Unit], dict]:
     """Validate every input before any work starts; returns the scenario, the units and the profile record."""
     names = methods.parse_method_list(args.methods)
     scenario = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
@@ -66,27 +71,51 @@ def plan_units(args: argparse.Namespace) -> tuple[Scenario, list[Unit], dict]:
     if args.device not in ("cpu", "cuda") and not args.device.startswith("cuda:"):
         raise ConfigError(f"--device: must be cpu, cuda or cuda:N, got {args.device!r}")
     runs = args.runs or profile.runs
+    agents_dir = str(out / "agents") if args.save_agents else None
     units = [
-        Unit(name, run, scenario, args.episodes, args.seed, profile, args.device)
+        Unit(name, run, scenario, args.episodes, args.seed, profile, args.device, agents_dir)
         for name in names
         for run in range(runs if methods.get(name).learning else 1)  # runs differ only in training seeds
     ]
     return scenario, units, dict(dataclasses.asdict(profile), runs=runs)
 
 
+def training_display(bar: tqdm) -> Callable[[Unit, dict], None]:
+    """A training callback that advances ``bar`` and shows the episode and the moving averages of sum_rate and
+    of the (linear) average SNR, in dB, of the unit that reported last."""
+    windows: dict[tuple[str, int], tuple[deque, deque]] = {}
+
+    def on_training(unit: Unit, record: dict) -> None:
+        rates, snrs = windows.setdefault((unit.method, unit.run), (deque(maxlen=MOVING_AVERAGE),
+                                                                    deque(maxlen=MOVING_AVERAGE)))
+        rates.append(record["sum_rate"])
+        snrs.append(10.0 ** (record["sensing_snr_db"] / 10.0))
+        bar.set_postfix_str(
+            f"{unit.method}/run{unit.run} ep {record['episode'] + 1} sum_rate(ma) {np.mean(rates):.1f} "
+            f"snr(ma) {10.0 * np.log10(np.mean(snrs)):.2f} dB",
+            refresh=False,
+        )
+        bar.update(1)
+
+    return on_training
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    started = datetime.now(timezone.utc)
+    out = Path(args.out or Path("results") / started.strftime("%Y%m%d-%H%M%S"))
     try:
-        scenario, units, profile = plan_units(args)
+        scenario, units, profile = plan_units(args, out)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    started = datetime.now(timezone.utc)
-    out = Path(args.out or Path("results") / started.strftime("%Y%m%d-%H%M%S"))
 
     results = []
-    with tqdm(total=len(units) * args.episodes, desc="episodes", unit="ep", file=sys.stderr) as bar:
-        for result in run_local(units, args.jobs, on_episode=lambda: bar.update(1)):
+    n_training = sum(profile["training_episodes"] for u in units if methods.get(u.method).learning)
+    with tqdm(total=n_training, desc="training", unit="ep", file=sys.stderr, disable=not n_training) as train_bar, \
+            tqdm(total=len(units) * args.episodes, desc="episodes", unit="ep", file=sys.stderr) as bar:
+        progress = Progress(on_episode=lambda: bar.update(1), on_training=training_display(train_bar))
+        for result in run_local(units, args.jobs, progress):
             results.append(result)
     order = {(u.method, u.run): k for k, u in enumerate(units)}
     results.sort(key=lambda r: order[(r.unit.method, r.unit.run)])

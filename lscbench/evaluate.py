@@ -8,25 +8,18 @@ from __future__ import annotations
 import time
 import traceback
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
 from lscbench import methods
-from lscbench.channel import channel_vector, uav_channels
-from lscbench.constraints import (
-    collision_violations,
-    mission_met,
-    power_met,
-    sensing_met,
-    speed_met,
-)
 from lscbench.env import BatchEnv
 from lscbench.episodes import Episodes, make_episodes
 from lscbench.methods.base import CausalMethod, FitContext, Method, Mission, OracleMethod, Plan, SlotState
 from lscbench.profiles import Profile
-from lscbench.scenario import Scenario, linear_to_db
-from lscbench.signal import sensing_snr, sum_rate, total_power
+from lscbench.record import episode_record
+from lscbench.scenario import Scenario
 from solvers.dpc import dpc_bound
 
 # Method randomness uses spawn-key code 2; episode streams use the split codes 0 and 1.
@@ -44,6 +37,8 @@ class Unit:
     seed: int
     profile: Profile
     device: str = "cpu"
+    agents_dir: str | None = None
+    """Where a learning method's trained agent is saved (``--save-agents``), as ``<method>-run<run>/``."""
 
 
 @dataclass
@@ -73,28 +68,10 @@ def score_trajectory(
     ``rate``, ``snr`` (linear), ``power`` (W) and ``bound``, the DPC sum capacity on this trajectory, each (T,).
     ``bf_efficiency`` = sum_rate / Σ_t bound(t) (methods.md §2).
     """
-    s = scenario
-    target = episodes.target[row]
-    rate = sum_rate(uav_channels(positions[:-1], s), W, s.noise_uav_w)
-    snr = sensing_snr(channel_vector(target[:-1], s), W, s.noise_gbs_w, s.sensing_gain_lin)
-    record = {
-        "sum_rate": float(np.sum(rate)),
-        "mean_rate": float(np.mean(rate)),
-        "sensing_snr_db": float(linear_to_db(np.mean(snr))),
-        "min_slot_snr_db": float(linear_to_db(np.min(snr))),
-        "mission_ok": bool(mission_met(positions, episodes.uav_end[row])),
-        "n_collisions": int(np.sum(collision_violations(positions, s.uav_altitude, target, s.d_min))),
-        "power_ok": bool(power_met(W, s.p_max_w)),
-        "speed_ok": bool(speed_met(positions, s.uav_speed)),
-        "sensing_ok": bool(sensing_met(snr, s.snr_min_lin, s.sensing_constraint)),
-    }
-    bound = dpc_bound(positions[:-1], s)
-    record["bf_efficiency"] = float(record["sum_rate"] / np.sum(bound))
-    record["feasible"] = bool(
-        record["mission_ok"] and record["n_collisions"] == 0 and record["power_ok"]
-        and record["speed_ok"] and record["sensing_ok"]
-    )
-    return record, {"rate": rate, "snr": snr, "power": total_power(W), "bound": bound}
+    record, per_slot = episode_record(scenario, positions, W, episodes.target[row], episodes.uav_end[row])
+    per_slot["bound"] = dpc_bound(positions[:-1], scenario)
+    record["bf_efficiency"] = float(record["sum_rate"] / np.sum(per_slot["bound"]))
+    return record, per_slot
 
 
 def rollout_causal(
@@ -187,9 +164,16 @@ def crashed_unit(unit: Unit, trace: str) -> UnitResult:
     return result
 
 
-def run_unit(unit: Unit, on_episode: Callable[[], None] = lambda: None) -> UnitResult:
+def run_unit(
+    unit: Unit,
+    on_episode: Callable[[], None] = lambda: None,
+    on_training: Callable[[dict[str, Any]], None] = lambda record: None,
+) -> UnitResult:
     """Fit the method (train split) and evaluate it on every eval episode. Failures become ``status="error"``
-    rows with their traceback in ``errors``; nothing raises."""
+    rows with their traceback in ``errors``; nothing raises.
+
+    ``on_episode`` is called after each eval episode, ``on_training`` with each training record.
+    """
     result = UnitResult(unit)
     s = unit.scenario
     episodes = make_episodes(s, unit.n_episodes, seed=unit.seed, split="eval")
@@ -198,9 +182,12 @@ def run_unit(unit: Unit, on_episode: Callable[[], None] = lambda: None) -> UnitR
     tic = time.perf_counter()
     try:
         p = unit.profile
-        context = FitContext(unit.run, unit.seed + unit.run, p.training_episodes, p.fit_episodes, unit.device)
+        context = FitContext(unit.run, unit.seed + unit.run, p.training_episodes, p.fit_episodes, unit.device,
+                             on_training_episode=on_training)
         result.curves = [dict(r, method=unit.method, run=unit.run) for r in method.fit(s, context)]
         result.fitted = method.fitted_parameters()
+        if unit.agents_dir is not None and method.learning:
+            method.save(Path(unit.agents_dir) / f"{unit.method}-run{unit.run}")
     except Exception:
         fit_error = traceback.format_exc()
         result.errors.append({"method": unit.method, "run": unit.run, "stage": "fit", "traceback": fit_error})

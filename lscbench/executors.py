@@ -3,44 +3,76 @@
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import queue
 import traceback
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any
 
 from lscbench.evaluate import Unit, UnitResult, crashed_unit, run_unit
 
 
+@dataclass(frozen=True)
+class Progress:
+    """Callbacks of a run: after each eval episode, and with (unit, record) after each training episode."""
+
+    on_episode: Callable[[], None] = lambda: None
+    on_training: Callable[[Unit, dict[str, Any]], None] = lambda unit, record: None
+
+
+# The fields of a training record that travel to the progress display.
+TRAINING_FIELDS = ("episode", "sum_rate", "sensing_snr_db")
+
+
 def _run_reporting(unit: Unit, events) -> UnitResult:
-    return run_unit(unit, on_episode=lambda: events.put(1))
+    return run_unit(
+        unit,
+        on_episode=lambda: events.put(None),
+        on_training=lambda record: events.put((unit, {k: record[k] for k in TRAINING_FIELDS})),
+    )
 
 
-def run_local(units: list[Unit], jobs: int, on_episode: Callable[[], None]) -> Iterator[UnitResult]:
-    """Yield each unit's result as it finishes; ``on_episode`` is called once per evaluated episode."""
+def _limit_threads(threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def run_local(units: list[Unit], jobs: int, progress: Progress = Progress()) -> Iterator[UnitResult]:
+    """Yield each unit's result as it finishes, reporting progress through ``progress``."""
     if jobs == 1 or len(units) == 1:
         for unit in units:
-            yield run_unit(unit, on_episode)
+            yield run_unit(unit, progress.on_episode, lambda record, unit=unit: progress.on_training(unit, record))
         return
     ctx = mp.get_context("spawn")  # fork is unsafe once torch or BLAS threads exist
-    with ctx.Manager() as manager, ProcessPoolExecutor(max_workers=min(jobs, len(units)), mp_context=ctx) as pool:
+    workers = min(jobs, len(units))
+    threads = max(1, (os.cpu_count() or 1) // workers)  # workers share the cores instead of oversubscribing
+    with ctx.Manager() as manager, ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=_limit_threads, initargs=(threads,)
+    ) as pool:
         events = manager.Queue()
         submitted = {pool.submit(_run_reporting, unit, events): unit for unit in units}
         pending = set(submitted)
         while pending:
             done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            _drain(events, on_episode)
+            _drain(events, progress)
             for future in done:
                 try:
                     yield future.result()
                 except Exception:  # the worker process died: record the unit as failed, keep the others
                     yield crashed_unit(submitted[future], traceback.format_exc())
-        _drain(events, on_episode)
+        _drain(events, progress)
 
 
-def _drain(events, on_episode: Callable[[], None]) -> None:
+def _drain(events, progress: Progress) -> None:
     while True:
         try:
-            events.get_nowait()
+            event = events.get_nowait()
         except queue.Empty:
             return
-        on_episode()
+        if event is None:
+            progress.on_episode()
+        else:
+            progress.on_training(*event)

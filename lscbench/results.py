@@ -2,47 +2,24 @@
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import subprocess
 import sys
-import tempfile
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from lscbench.files import atomic_write, write_json, write_text  # noqa: F401  (the harness writes through here)
+
 PACKAGES = ("lscbench", "numpy", "scipy", "pandas", "pyarrow", "torch", "cvxpy", "clarabel", "casadi", "gymnasium")
-
-
-def _atomic(path: Path, write) -> None:
-    """Write through a temporary file in the same folder, then rename it over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_parquet(path: Path, frame: pd.DataFrame) -> None:
     """Atomically write ``frame`` as parquet (without the pandas index)."""
-    _atomic(Path(path), lambda tmp: frame.to_parquet(tmp, index=False))
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Atomically write ``data`` as indented JSON."""
-    _atomic(Path(path), lambda tmp: Path(tmp).write_text(json.dumps(data, indent=2, default=str) + "\n"))
-
-
-def write_text(path: Path, text: str) -> None:
-    """Atomically write ``text``."""
-    _atomic(Path(path), lambda tmp: Path(tmp).write_text(text))
+    atomic_write(Path(path), lambda tmp: frame.to_parquet(tmp, index=False))
 
 
 def check_identical_episodes(episodes: pd.DataFrame) -> None:

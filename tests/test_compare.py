@@ -8,7 +8,7 @@ import pytest
 
 from lscbench import Scenario, compare, make_episodes, methods
 from lscbench.evaluate import Unit, run_unit, score_trajectory
-from lscbench.executors import run_local
+from lscbench.executors import Progress, run_local
 from lscbench.methods.base import CausalMethod, Decision
 from lscbench.profiles import PROFILES
 
@@ -60,7 +60,7 @@ def test_process_pool_gives_the_same_records_as_in_process():
     frames = []
     for jobs in (1, 2):
         calls = []
-        results = sorted(run_local(units, jobs, on_episode=lambda: calls.append(1)), key=lambda r: r.unit.run)
+        results = sorted(run_local(units, jobs, Progress(on_episode=lambda: calls.append(1))), key=lambda r: r.unit.run)
         assert len(calls) == 6
         frames.append(pd.DataFrame([row for r in results for row in r.episodes])[columns])
     pd.testing.assert_frame_equal(frames[0], frames[1])

@@ -9,7 +9,8 @@ dynamics and scores the result itself: no method reports its own score.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Protocol
+from pathlib import Path
+from typing import Any, Callable, ClassVar, Protocol
 
 import numpy as np
 
@@ -65,6 +66,8 @@ class FitContext:
     """The profile's budget for the model-based fits that solve SCA on train episodes."""
     device: str = "cpu"
     """Torch device for learning methods."""
+    on_training_episode: Callable[[dict[str, Any]], None] = lambda record: None
+    """Called with each training episode's record as soon as it exists (progress reporting)."""
 
 
 class EpisodePolicy(Protocol):
@@ -89,6 +92,10 @@ class Method:
     def fitted_parameters(self) -> dict:
         """Values fitted on the train split (λ, ρ, …), recorded in meta.json."""
         return {}
+
+    def save(self, directory: Path) -> None:
+        """Write what ``fit`` trained into ``directory`` (learning methods)."""
+        raise NotImplementedError(f"{self.name} has nothing to save")
 
 
 class CausalMethod(Method):

@@ -1,0 +1,286 @@
+"""The learning agent: acting with exploration, training on the train split, evaluation policy, save and load.
+
+One class serves every scheme; ``AgentConfig`` selects DDPG or AC2, the replay, augmentation, the
+straight-flight rule and the mission features (methods.md §4–§5).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from lscbench.agents.augment import action_index, draw_permutations, n_permutations, state_feature_index
+from lscbench.agents.config import AgentConfig
+from lscbench.agents.networks import Actor, Critic, initialise
+from lscbench.agents.replay import EpisodeReplay, SequenceBatch, TransitionReplay, augmented
+from lscbench.agents.updates import AC2Nets, DDPGNets, TensorBatch, ac2_update, ddpg_update
+from lscbench.encoding import decode_action, encode_applied_action, encode_state, state_dim, state_scale
+from lscbench.env import BatchEnv
+from lscbench.episodes import Episodes
+from lscbench.files import atomic_write, write_json
+from lscbench.record import episode_record
+from lscbench.scenario import ConfigError, Scenario
+
+# Spawn-key code of the agent's streams under the training seed (0, 1: episode splits; 2: harness methods).
+AGENT_STREAM = 3
+
+
+class Agent:
+    """Networks, optimisers, replay and counters of one scheme on one scenario, seeded by ``seed``."""
+
+    def __init__(self, scenario: Scenario, config: AgentConfig, seed: int, device: str = "cpu") -> None:
+        self.scenario, self.config, self.seed = scenario, config, seed
+        self.device = torch.device(device)
+        s, c = scenario, config
+        self.state_dim = state_dim(s, c.observe_mission)
+        self.action_dim = s.action_dim
+        self.n_beam = self.action_dim - s.n_uavs
+        self.scale = state_scale(s)
+        init_seq, run_seq = np.random.SeedSequence(seed, spawn_key=(AGENT_STREAM,)).spawn(2)
+        generator = torch.Generator().manual_seed(int(init_seq.generate_state(1, np.uint64)[0] >> 1))
+        self.rng = np.random.default_rng(run_seq)
+        self.finished_episodes = 0
+        self.finished_slots = 0
+
+        self.actor = Actor(self.state_dim, self.action_dim, c.hidden)
+        if c.algorithm == "ddpg":
+            self.critic = Critic(self.state_dim, self.action_dim, c.hidden)
+        else:
+            self.critic = Critic(self.state_dim, 0, c.hidden)
+        initialise(self.actor, generator)
+        initialise(self.critic, generator)
+        self.actor.to(self.device)
+        self.critic.to(self.device)
+        actor_params = list(self.actor.parameters())
+        if c.algorithm == "ac2":
+            self.log_std = torch.nn.Parameter(torch.full((self.action_dim,), 0.5 * np.log(c.noise_var_init),
+                                                         device=self.device))
+            actor_params.append(self.log_std)
+        self.actor_optimiser = torch.optim.Adam(actor_params, lr=c.lr_actor)
+        self.critic_optimiser = torch.optim.Adam(self.critic.parameters(), lr=c.lr_critic)
+        if c.algorithm == "ddpg":
+            self.target_actor = copy.deepcopy(self.actor).requires_grad_(False)
+            self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
+            if c.replay == "episode":
+                self.replay = EpisodeReplay(c.buffer_episodes, s.n_slots, self.state_dim, self.action_dim, s.n_uavs)
+            else:
+                self.replay = TransitionReplay(c.buffer_episodes * s.n_slots, self.state_dim, self.action_dim,
+                                               s.n_uavs)
+
+    # Acting ---------------------------------------------------------------------------------------------------
+
+    def actor_step(self, obs: np.ndarray, hidden: torch.Tensor | None) -> tuple[np.ndarray, torch.Tensor]:
+        """The actor's output y for states obs (B, state_dim), carrying the GRU state: → (B, action_dim)."""
+        with torch.no_grad():
+            x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)[:, None]
+            y, hidden = self.actor(x, hidden)
+        return y[:, 0].double().cpu().numpy(), hidden
+
+    def noise_variance(self) -> float:
+        """σ²_k = σ²_init κ^k, k = finished training episodes (spec §8.2) or slots."""
+        c = self.config
+        k = self.finished_episodes if c.noise_decay == "episode" else self.finished_slots
+        return c.noise_var_init * c.noise_decay_rate**k
+
+    def explore(self, y: np.ndarray) -> np.ndarray:
+        """The exploratory action: y + d, d ~ N(0, σ²_k) (DDPG), or a Gaussian draw around y (AC2)."""
+        if self.config.algorithm == "ddpg":
+            std = np.sqrt(self.noise_variance())
+        else:
+            std = self.log_std.detach().exp().double().cpu().numpy()
+        return y + std * self.rng.standard_normal(y.shape)
+
+    def make_env(self, episodes: Episodes) -> BatchEnv:
+        c = self.config
+        return BatchEnv(self.scenario, episodes, c.constrained, c.reward(), c.observe_mission)
+
+    # Training -------------------------------------------------------------------------------------------------
+
+    def play_training_episode(self, episode: Episodes) -> tuple[SequenceBatch, np.ndarray, BatchEnv]:
+        """Play one training episode (a batch of one) with exploration.
+
+        Returns the experience (L = T), the raw draws y (1, T, action_dim) and the finished environment.
+        """
+        s = self.scenario
+        env = self.make_env(episode)
+        obs, hidden = env.reset(), None
+        states = [obs]
+        draws, fixed = [], []
+        for _ in range(s.n_slots):
+            y, hidden = self.actor_step(obs, hidden)
+            y = self.explore(y)
+            obs, _, _, info = env.step(y)
+            self.finished_slots += 1
+            states.append(obs)
+            draws.append(y)
+            fixed.append(info["straight"])
+        fixed.append(np.zeros_like(fixed[-1]))
+        actions = encode_applied_action(env.W, env.headings, s).astype(np.float32)
+        fixed_arr = np.stack(fixed, axis=1)
+        fixed_heading = np.zeros(fixed_arr.shape, dtype=np.float32)
+        fixed_heading[:, :-1] = actions[..., self.n_beam:]
+        last = np.zeros((1, s.n_slots), dtype=bool)
+        last[:, -1] = True
+        experience = SequenceBatch(
+            states=np.stack(states, axis=1),
+            actions=actions,
+            rewards=info["slot_rewards"].astype(np.float32),
+            last=last,
+            fixed=fixed_arr,
+            fixed_heading=np.where(fixed_arr, fixed_heading, 0.0).astype(np.float32),
+        )
+        return experience, np.stack(draws, axis=1), env
+
+    def replay_batch(self) -> tuple[SequenceBatch, int]:
+        """A replayed, augmented mini-batch and its Λ(ω), ω = finished training episodes before this one."""
+        c, s = self.config, self.scenario
+        count = c.batch_episodes * (s.n_slots if c.replay == "transition" else 1)
+        batch = self.replay.sample(count, self.rng)
+        omega = self.finished_episodes
+        copies = n_permutations(omega, s.n_uavs, c.augment_decay_rate) if c.augment else 0
+        if copies == 0:
+            return batch, 0
+        perms = draw_permutations(s.n_uavs, copies, len(batch.rewards), self.rng)
+        return augmented(batch, perms, state_feature_index(perms, s.n_antennas, c.observe_mission),
+                         action_index(perms, s.n_antennas)), copies
+
+    def to_tensors(self, batch: SequenceBatch) -> TensorBatch:
+        return TensorBatch(*(torch.as_tensor(a, device=self.device) for a in batch))
+
+    def update(self, experience: SequenceBatch, draws: np.ndarray) -> dict[str, float]:
+        """Learn after one training episode: store and replay (DDPG), or an on-policy step (AC2)."""
+        c = self.config
+        if c.algorithm == "ac2":
+            b = self.to_tensors(experience)
+            T = experience.actions.shape[1]
+            nets = AC2Nets(self.actor, self.log_std, self.critic, self.actor_optimiser, self.critic_optimiser)
+            stats = ac2_update(nets, b.states[:, :T], torch.as_tensor(draws, dtype=torch.float32, device=self.device),
+                               b.rewards, b.fixed[:, :T], self.n_beam)
+            return dict(stats, augment_copies=0, batch_sequences=1)
+        self.replay.add(experience)
+        nets = DDPGNets(self.actor, self.critic, self.target_actor, self.target_critic,
+                        self.actor_optimiser, self.critic_optimiser)
+        for _ in range(c.updates_per_episode):
+            batch, copies = self.replay_batch()
+            stats = ddpg_update(nets, self.to_tensors(batch), self.n_beam, c.gamma, c.tau_actor, c.tau_critic,
+                                episodic=c.replay == "episode")
+        return dict(stats, augment_copies=copies, batch_sequences=len(batch.rewards))
+
+    def train_episode(self, episode: Episodes) -> dict[str, Any]:
+        """Play one training episode, learn from it, and return its record (system-model §7 fields and more)."""
+        sigma2 = self.noise_variance() if self.config.algorithm == "ddpg" else float("nan")
+        experience, draws, env = self.play_training_episode(episode)
+        record, _ = episode_record(self.scenario, env.positions[0], env.W[0], episode.target[0], episode.uav_end[0])
+        stats = self.update(experience, draws)
+        record.update(
+            episode=self.finished_episodes,
+            episode_hash=episode.hash(0),
+            episode_return=float(np.sum(experience.rewards)),
+            noise_var=sigma2,
+            **stats,
+        )
+        self.finished_episodes += 1
+        return record
+
+    def train(self, episodes: Episodes) -> Iterator[dict[str, Any]]:
+        """Train on every row of ``episodes`` in order, yielding each training episode's record."""
+        for row in range(len(episodes)):
+            yield self.train_episode(episodes.select([row]))
+
+    # Evaluation -----------------------------------------------------------------------------------------------
+
+    def policy(self, uav_end: np.ndarray) -> "GreedyPolicy":
+        """The noise-free policy for one episode whose destinations are ``uav_end`` (M, 2)."""
+        return GreedyPolicy(self, uav_end)
+
+    # Persistence ----------------------------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        state = {"actor": self.actor.state_dict(), "critic": self.critic.state_dict()}
+        if self.config.algorithm == "ac2":
+            state["log_std"] = self.log_std.detach()
+        else:
+            state["target_actor"] = self.target_actor.state_dict()
+            state["target_critic"] = self.target_critic.state_dict()
+        return state
+
+    def save(self, directory: str | Path, scheme: str) -> Path:
+        """Write ``weights.pt`` (tensors only) and ``config.json`` (scheme, agent config, scenario, counters)."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        weights = {k: _to_cpu(v) for k, v in self.state_dict().items()}
+        atomic_write(directory / "weights.pt", lambda tmp: torch.save(weights, tmp))
+        write_json(directory / "config.json", {
+            "scheme": scheme,
+            "agent": self.config.to_dict(),
+            "scenario": self.scenario.to_dict(),
+            "seed": self.seed,
+            "finished_episodes": self.finished_episodes,
+            "finished_slots": self.finished_slots,
+        })
+        return directory
+
+
+def _to_cpu(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _to_cpu(v) for k, v in value.items()}
+    return value.detach().cpu()
+
+
+def load(path: str | Path, device: str = "cpu") -> Agent:
+    """Restore an agent written by ``Agent.save``; weights are read with ``torch.load(weights_only=True)``."""
+    path = Path(path)
+    try:
+        meta = json.loads((path / "config.json").read_text())
+        state = torch.load(path / "weights.pt", map_location=device, weights_only=True)
+    except (OSError, ValueError, RuntimeError) as exc:
+        raise ConfigError(f"agent: cannot read a saved agent at {path}: {exc}") from None
+    agent = Agent(Scenario.from_mapping(meta["scenario"]), AgentConfig.from_dict(meta["agent"]), meta["seed"], device)
+    agent.actor.load_state_dict(state["actor"])
+    agent.critic.load_state_dict(state["critic"])
+    if agent.config.algorithm == "ac2":
+        with torch.no_grad():
+            agent.log_std.copy_(state["log_std"])
+    else:
+        agent.target_actor.load_state_dict(state["target_actor"])
+        agent.target_critic.load_state_dict(state["target_critic"])
+    agent.finished_episodes, agent.finished_slots = meta["finished_episodes"], meta["finished_slots"]
+    return agent
+
+
+class GreedyPolicy:
+    """Noise-free decisions slot by slot, the actor's hidden state carried over the episode (methods.md §4).
+
+    ``decide`` takes H_c (N, M), h_s (N,), U(t) (M, 2) and t, and returns W (N, M+N) at P_max and headings (M,)
+    rad; the caller applies the straight-flight rule when the scheme is constrained.
+    """
+
+    def __init__(self, agent: Agent, uav_end: np.ndarray) -> None:
+        self.agent = agent
+        self.uav_end = uav_end
+        self.hidden: torch.Tensor | None = None
+
+    def act(self, t: int, Hc: np.ndarray, hs: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = self.agent
+        mission = (self.uav_end, t) if a.config.observe_mission else None
+        obs = encode_state(Hc, hs, positions, a.scenario, a.scale, mission)[None]
+        y, self.hidden = a.actor_step(obs, self.hidden)
+        W, headings = decode_action(y[0], a.scenario)
+        return W, headings
+
+
+def train_agent(scenario: Scenario, config: AgentConfig, episodes: Episodes, seed: int, device: str = "cpu",
+                on_episode: Callable[[dict[str, Any]], None] = lambda record: None) -> tuple[Agent, list[dict]]:
+    """Train a fresh agent on ``episodes`` (train split); returns it and its per-episode records."""
+    agent = Agent(scenario, config, seed, device)
+    records = []
+    for record in agent.train(episodes):
+        records.append(record)
+        on_episode(record)
+    return agent, records

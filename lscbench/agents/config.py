@@ -1,0 +1,111 @@
+"""Typed configuration of the learning core; defaults are the paper's Table I (methods.md §4–§5).
+
+A scheme is a configuration of the one core (``SCHEMES``), never a copy of it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from lscbench.reward import RewardConfig
+from lscbench.scenario import ConfigError
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Hyper-parameters of one learning scheme."""
+
+    algorithm: str = "ddpg"
+    """``ddpg`` (deterministic actor, Q critic, target networks) or ``ac2`` (Gaussian actor, V critic, on-policy)."""
+    replay: str = "episode"
+    """``episode`` (hierarchical replay of whole episodes) or ``transition`` (conventional replay, CER)."""
+    augment: bool = True
+    """Symmetric experience augmentation with Λ(ω) UAV permutations per sampled episode."""
+    constrained: bool = True
+    """Apply the straight-flight rule (constrained noise exploration); off for CNE."""
+    observe_mission: bool = False
+    """Append each UAV's offset to its destination and (T − t)/T to the state."""
+    hidden: int = 128
+    """Width of the GRU and of the fully connected layer."""
+    lr_actor: float = 1e-4
+    """Adam learning rate α_a of the actor."""
+    lr_critic: float = 2e-4
+    """Adam learning rate α_c of the critic."""
+    buffer_episodes: int = 2000
+    """Replay capacity D in episodes (CER keeps D·T transitions)."""
+    batch_episodes: int = 64
+    """Mini-batch N_e in episodes (CER samples N_e·T transitions)."""
+    tau_actor: float = 1e-4
+    """Soft-update coefficient χ_a of the target actor."""
+    tau_critic: float = 1e-4
+    """Soft-update coefficient χ_c of the target critic."""
+    gamma: float = 1.0
+    """Discount of the bootstrapped target; 1 because the return is an undiscounted sum."""
+    noise_var_init: float = 0.9
+    """Initial exploration variance σ²_init (ε_init in Table I)."""
+    noise_decay_rate: float = 0.999
+    """κ: the exploration variance after k steps is σ²_init κ^k."""
+    noise_decay: str = "episode"
+    """What k counts: finished training ``episode``s (spec §8.2) or ``slot``s."""
+    augment_decay_rate: float = 0.999
+    """ζ in Λ(ω) = ⌊(M! − 1) ζ^ω⌋."""
+    updates_per_episode: int = 1
+    """Updates after every training episode (Algorithm 1)."""
+    delta1: float = 20.0
+    """Collision penalty δ1 of eq. 16."""
+    delta2: float = 10.0
+    """Sensing-shortfall penalty coefficient δ2 of eq. 16."""
+    penalty_units: str = "linear"
+    """Units of the sensing shortfall: ``linear`` (spec §8.3) or ``db``."""
+
+    def __post_init__(self) -> None:
+        choices = {
+            "algorithm": ("ddpg", "ac2"),
+            "replay": ("episode", "transition"),
+            "noise_decay": ("episode", "slot"),
+            "penalty_units": ("linear", "db"),
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"{name}: must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        positive_ints = ("hidden", "buffer_episodes", "batch_episodes", "updates_per_episode")
+        for name in positive_ints:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"{name}: must be an integer >= 1, got {value!r}")
+        unit_interval = ("tau_actor", "tau_critic", "gamma", "noise_decay_rate", "augment_decay_rate")
+        for name in unit_interval:
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{name}: must be in [0, 1], got {getattr(self, name)!r}")
+        for name in ("lr_actor", "lr_critic", "noise_var_init"):
+            if not getattr(self, name) > 0.0:
+                raise ConfigError(f"{name}: must be a number in (0, inf), got {getattr(self, name)!r}")
+        self.reward()
+
+    def reward(self) -> RewardConfig:
+        """The reward settings of eq. 16."""
+        return RewardConfig(self.delta1, self.delta2, self.penalty_units)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "AgentConfig":
+        """Inverse of ``to_dict``; unknown keys are an error naming them."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"{unknown[0]}: unknown agent field; known: {', '.join(sorted(known))}")
+        return cls(**data)
+
+
+# The paper's schemes (methods.md §4–§5) as configurations of the one core.
+SCHEMES: dict[str, AgentConfig] = {
+    "deeplsc": AgentConfig(),
+    "deeplsc-cne": AgentConfig(constrained=False),
+    "deeplsc-cer": AgentConfig(replay="transition"),
+    "deeplsc-w": AgentConfig(augment=False),
+    "ac2": AgentConfig(algorithm="ac2", augment=False),
+    "deeplsc-mission": AgentConfig(observe_mission=True),
+}
