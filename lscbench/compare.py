@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import torch
 from tqdm import tqdm
 
 from lscbench import methods
@@ -70,6 +71,8 @@ def plan_units(args: argparse.Namespace, out: Path) -> tuple[Scenario, list[Unit
     _check_int("jobs", args.jobs, 1)
     if args.device not in ("cpu", "cuda") and not args.device.startswith("cuda:"):
         raise ConfigError(f"--device: must be cpu, cuda or cuda:N, got {args.device!r}")
+    if args.device != "cpu" and not torch.cuda.is_available():
+        raise ConfigError(f"--device: {args.device} was asked for, but torch sees no CUDA device here; use cpu")
     runs = args.runs or profile.runs
     agents_dir = str(out / "agents") if args.save_agents else None
     units = [
