@@ -29,7 +29,7 @@ from lscbench.results import (
     write_parquet,
     write_text,
 )
-from lscbench.scenario import ConfigError, Scenario
+from lscbench.scenario import ConfigError, Scenario, db_to_linear, linear_to_db
 from lscbench.stats import summary_table, to_markdown
 
 DEFAULT_METHODS = "deeplsc,sca,ac2"  # harness §1
@@ -92,10 +92,10 @@ def training_display(bar: tqdm) -> Callable[[Unit, dict], None]:
         rates, snrs = windows.setdefault((unit.method, unit.run), (deque(maxlen=MOVING_AVERAGE),
                                                                     deque(maxlen=MOVING_AVERAGE)))
         rates.append(record["sum_rate"])
-        snrs.append(10.0 ** (record["sensing_snr_db"] / 10.0))
+        snrs.append(db_to_linear(record["sensing_snr_db"]))
         bar.set_postfix_str(
             f"{unit.method}/run{unit.run} ep {record['episode'] + 1} sum_rate(ma) {np.mean(rates):.1f} "
-            f"snr(ma) {10.0 * np.log10(np.mean(snrs)):.2f} dB",
+            f"snr(ma) {linear_to_db(np.mean(snrs)):.2f} dB",
             refresh=False,
         )
         bar.update(1)

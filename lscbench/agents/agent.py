@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import copy
 import json
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -124,7 +124,7 @@ class Agent:
         actions = encode_applied_action(env.W, env.headings, s).astype(np.float32)
         fixed_arr = np.stack(fixed, axis=1)
         fixed_heading = np.zeros(fixed_arr.shape, dtype=np.float32)
-        fixed_heading[:, :-1] = actions[..., self.n_beam:]
+        fixed_heading[:, :-1] = np.where(fixed_arr[:, :-1], actions[..., self.n_beam:], 0.0)
         last = np.zeros((1, s.n_slots), dtype=bool)
         last[:, -1] = True
         experience = SequenceBatch(
@@ -133,7 +133,7 @@ class Agent:
             rewards=info["slot_rewards"].astype(np.float32),
             last=last,
             fixed=fixed_arr,
-            fixed_heading=np.where(fixed_arr, fixed_heading, 0.0).astype(np.float32),
+            fixed_heading=fixed_heading,
         )
         return experience, np.stack(draws, axis=1), env
 
@@ -187,11 +187,6 @@ class Agent:
         )
         self.finished_episodes += 1
         return record
-
-    def train(self, episodes: Episodes) -> Iterator[dict[str, Any]]:
-        """Train on every row of ``episodes`` in order, yielding each training episode's record."""
-        for row in range(len(episodes)):
-            yield self.train_episode(episodes.select([row]))
 
     # Evaluation -----------------------------------------------------------------------------------------------
 
@@ -280,7 +275,7 @@ def train_agent(scenario: Scenario, config: AgentConfig, episodes: Episodes, see
     """Train a fresh agent on ``episodes`` (train split); returns it and its per-episode records."""
     agent = Agent(scenario, config, seed, device)
     records = []
-    for record in agent.train(episodes):
-        records.append(record)
-        on_episode(record)
+    for row in range(len(episodes)):  # in order: the training curve is the sequence of these records
+        records.append(agent.train_episode(episodes.select([row])))
+        on_episode(records[-1])
     return agent, records
