@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
+import json
 import os
 import sys
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -17,41 +20,70 @@ import torch
 from tqdm import tqdm
 
 from lscbench import methods
-from lscbench.evaluate import Unit
-from lscbench.executors import Progress, run_local
+from lscbench.evaluate import Unit, UnitResult
+from lscbench.executors import Progress, run_local, run_ray
 from lscbench.profiles import PROFILES, get_profile
 from lscbench.results import (
+    TABLES,
     check_identical_episodes,
+    finished,
     git_commit,
     machine,
     package_versions,
+    read_unit,
     write_json,
     write_parquet,
     write_text,
+    write_unit,
 )
-from lscbench.scenario import ConfigError, Scenario, db_to_linear, linear_to_db
-from lscbench.stats import summary_table, to_markdown
+from lscbench.scenario import (
+    ConfigError,
+    Scenario,
+    db_to_linear,
+    linear_to_db,
+    parse_assignment,
+    parse_sweep,
+    sweep_scenarios,
+)
+from lscbench.stats import Bootstrap, probability_of_improvement, summary_table, to_markdown
 
 DEFAULT_METHODS = "deeplsc,sca,ac2"  # harness §1
+EXECUTORS = ("local", "ray")  # harness §3
 MOVING_AVERAGE = 200  # training episodes in the moving averages of the progress display (methods.md §6)
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose usage errors are one ``error: ...`` line, like every other bad input (harness §4)."""
+
+    def error(self, message: str):
+        print(f"error: {message} (see --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m lscbench.compare", description="Score methods on identical seeded eval episodes."
     )
     parser.add_argument("--methods", default=DEFAULT_METHODS, help="comma-separated method names, or 'all'")
     parser.add_argument("--scenario", default="default", help="preset name (default, paper) or a .toml file")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a field")
+    parser.add_argument("--sweep", action="append", default=[], metavar="FIELD=V1,V2,...",
+                        help="run every value of a field (repeatable: the cross product of all sweeps)")
     parser.add_argument("--profile", default="quick", help=f"training budget: {', '.join(PROFILES)}")
     parser.add_argument("--episodes", type=int, default=16, help="number of eval episodes (>= 1)")
     parser.add_argument("--runs", type=int, default=None, help="runs per learning method (default: the profile's)")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the eval episodes (>= 0)")
-    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (>= 1)")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="local worker processes (>= 1)")
+    parser.add_argument("--executor", default="local", help="local (process pool) or ray")
+    parser.add_argument("--ray-address", default=None,
+                        help="address of a running Ray cluster (e.g. auto, ray://head:10001); needs --executor ray")
     parser.add_argument("--device", default="cpu", help="torch device for learning methods: cpu or cuda")
     parser.add_argument("--out", default=None, help="results directory (default: results/<timestamp>)")
+    parser.add_argument("--resume", action="store_true", help="skip the units already finished in --out")
+    parser.add_argument("--vs", action="append", default=[], metavar="A,B",
+                        help="print the probability of improvement P(A > B) in sum_rate (repeatable)")
     parser.add_argument("--save-agents", action="store_true",
-                        help="write each trained agent to OUT/agents/<method>-run<run>/ (weights.pt, config.json)")
+                        help="write each trained agent to OUT/agents/<method>-run<run>-<scenario_hash>/")
     return parser
 
 
@@ -60,10 +92,31 @@ def _check_int(name: str, value: int | None, low: int) -> None:
         raise ConfigError(f"--{name}: must be an integer >= {low}, got {value}")
 
 
-def plan_units(args: argparse.Namespace, out: Path) -> tuple[Scenario, list[Unit], dict]:
-    """Validate every input before any work starts; returns the scenario, the units and the profile record."""
+@dataclass(frozen=True)
+class Comparison:
+    """A validated command: the scenarios (one per sweep point), the units, and what to report."""
+
+    base: Scenario
+    """The scenario before the sweeps are applied."""
+    sweep: dict[str, list]
+    scenarios: list[Scenario]
+    units: list[Unit]
+    profile: dict
+    swept: list[str]
+    """Columns that tell the swept scenarios apart (empty without --sweep)."""
+    versus: list[tuple[str, str]]
+
+
+def plan_comparison(args: argparse.Namespace, out: Path) -> Comparison:
+    """Validate every input before any work starts (harness §4)."""
     names = methods.parse_method_list(args.methods)
-    scenario = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
+    base = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
+    sweeps = [parse_sweep(text) for text in args.sweep]
+    overridden = {parse_assignment(text)[0] for text in args.set}
+    for field, _ in sweeps:
+        if field in overridden:
+            raise ConfigError(f"--sweep {field}: the field is also given with --set; give it in one place")
+    scenarios = sweep_scenarios(base, sweeps)
     profile = get_profile(args.profile)
     _check_int("episodes", args.episodes, 1)
     _check_int("runs", args.runs, 1)
@@ -73,14 +126,37 @@ def plan_units(args: argparse.Namespace, out: Path) -> tuple[Scenario, list[Unit
         raise ConfigError(f"--device: must be cpu, cuda or cuda:N, got {args.device!r}")
     if args.device != "cpu" and not torch.cuda.is_available():
         raise ConfigError(f"--device: {args.device} was asked for, but torch sees no CUDA device here; use cpu")
+    if args.executor not in EXECUTORS:
+        raise ConfigError(f"--executor: must be one of {', '.join(EXECUTORS)}, got {args.executor!r}")
+    if args.executor == "ray" and importlib.util.find_spec("ray") is None:
+        raise ConfigError("--executor: ray is not installed; pip install 'lscbench[cluster]'")
+    if args.ray_address is not None and args.executor != "ray":
+        raise ConfigError("--ray-address: only with --executor ray")
+    if args.resume and args.out is None:
+        raise ConfigError("--resume: give the results directory to resume with --out")
+    versus = [_parse_versus(text, names) for text in args.vs]
     runs = args.runs or profile.runs
     agents_dir = str(out / "agents") if args.save_agents else None
     units = [
         Unit(name, run, scenario, args.episodes, args.seed, profile, args.device, agents_dir)
+        for scenario in scenarios
         for name in names
         for run in range(runs if methods.get(name).learning else 1)  # runs differ only in training seeds
     ]
-    return scenario, units, dict(dataclasses.asdict(profile), runs=runs)
+    columns = [scenario.columns() for scenario in scenarios]
+    swept = [name for name in columns[0] if len({json.dumps(c[name]) for c in columns}) > 1]
+    return Comparison(base, dict(sweeps), scenarios, units, dict(dataclasses.asdict(profile), runs=runs), swept,
+                      versus)
+
+
+def _parse_versus(text: str, names: list[str]) -> tuple[str, str]:
+    pair = [part.strip() for part in text.split(",")]
+    if len(pair) != 2 or pair[0] == pair[1]:
+        raise ConfigError(f"--vs: expected two different methods A,B, got {text!r}")
+    for name in pair:
+        if name not in names:
+            raise ConfigError(f"--vs: {name!r} is not among the compared methods ({', '.join(names)})")
+    return pair[0], pair[1]
 
 
 def training_display(bar: tqdm) -> Callable[[Unit, dict], None]:
@@ -103,57 +179,102 @@ def training_display(bar: tqdm) -> Callable[[Unit, dict], None]:
     return on_training
 
 
+def execute(units: list[Unit], args: argparse.Namespace, progress: Progress) -> Iterator[UnitResult]:
+    """The chosen executor over ``units``."""
+    if args.executor == "ray":
+        return run_ray(units, args.ray_address, progress)
+    return run_local(units, args.jobs, progress)
+
+
+def assemble(out: Path, units: list[Unit]) -> tuple[dict[str, pd.DataFrame], dict[tuple[str, str], float], dict,
+                                                     list[dict]]:
+    """Read every unit back from ``out`` in plan order: the tables, each with its scenario's columns, training
+    seconds per (scenario_hash, method), fitted parameters and errors."""
+    frames: dict[str, list[pd.DataFrame]] = {name: [] for name in TABLES}
+    train_s: dict[tuple[str, str], float] = {}
+    fitted, errors = {}, []
+    for unit in units:
+        tables, record = read_unit(out, unit)
+        columns = dict(unit.scenario.columns(), scenario_hash=unit.scenario.content_hash())
+        for name, frame in tables.items():
+            if len(frame):
+                frames[name].append(frame.assign(**columns))
+        key = (unit.scenario.content_hash(), unit.method)
+        train_s[key] = train_s.get(key, 0.0) + record["train_s"]
+        if record["fitted"]:
+            fitted[unit.label] = record["fitted"]
+        errors.extend(dict(e, scenario_hash=unit.scenario.content_hash()) for e in record["errors"])
+    tables = {name: pd.concat(parts, ignore_index=True) if parts else pd.DataFrame() for name, parts in frames.items()}
+    return tables, train_s, fitted, errors
+
+
+def versus_lines(episodes: pd.DataFrame, comparison: Comparison, boot: Bootstrap) -> list[str]:
+    """One line per --vs pair and scenario: P(A > B) in sum_rate with its interval."""
+    lines = []
+    for scenario in comparison.scenarios:
+        rows = episodes[episodes["scenario_hash"] == scenario.content_hash()]
+        where = ", ".join(f"{name}={rows[name].iloc[0]}" for name in comparison.swept) if len(rows) else ""
+        for a, b in comparison.versus:
+            p = probability_of_improvement(rows, a, b, boot=boot)
+            lines.append(f"P({a} > {b}) in sum_rate = {p.probability:.3f}  "
+                         f"[{p.low:.3f}, {p.high:.3f}] over {p.episodes} eval episodes" + (f"  ({where})" if where else ""))
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     started = datetime.now(timezone.utc)
     out = Path(args.out or Path("results") / started.strftime("%Y%m%d-%H%M%S"))
     try:
-        scenario, units, profile = plan_units(args, out)
+        comparison = plan_comparison(args, out)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    units = comparison.units
+    todo = [u for u in units if not (args.resume and finished(out, u))]
+    if args.resume:
+        print(f"resume: {len(units) - len(todo)} of {len(units)} units already finished in {out}", file=sys.stderr)
 
-    results = []
-    n_training = sum(profile["training_episodes"] for u in units if methods.get(u.method).learning)
+    n_training = sum(comparison.profile["training_episodes"] for u in todo if methods.get(u.method).learning)
     with tqdm(total=n_training, desc="training", unit="ep", file=sys.stderr, disable=not n_training) as train_bar, \
-            tqdm(total=len(units) * args.episodes, desc="episodes", unit="ep", file=sys.stderr) as bar:
+            tqdm(total=len(todo) * args.episodes, desc="episodes", unit="ep", file=sys.stderr) as bar:
         progress = Progress(on_episode=lambda: bar.update(1), on_training=training_display(train_bar))
-        for result in run_local(units, args.jobs, progress):
-            results.append(result)
-    order = {(u.method, u.run): k for k, u in enumerate(units)}
-    results.sort(key=lambda r: order[(r.unit.method, r.unit.run)])
+        for result in execute(todo, args, progress) if todo else ():
+            write_unit(out, result)
 
-    episodes = pd.DataFrame([row for r in results for row in r.episodes])
-    slots = pd.DataFrame([row for r in results for row in r.slots])
-    curves = [row for r in results for row in r.curves]
-    errors = [e for r in results for e in r.errors]
-    train_s: dict[str, float] = {}
-    for r in results:
-        train_s[r.unit.method] = train_s.get(r.unit.method, 0.0) + r.train_s
+    tables, train_s, fitted, errors = assemble(out, units)
+    episodes = tables["episodes"]
     check_identical_episodes(episodes)
-    table = summary_table(episodes, train_s)
-    summary = to_markdown(table)
+    boot = Bootstrap()
+    summary = to_markdown(summary_table(episodes, train_s, comparison.swept, boot))
+    summary += "\n" + boot.describe() + ".\n"
+    lines = versus_lines(episodes, comparison, boot)
+    if lines:
+        summary += "\n" + "\n".join(lines) + "\n"
 
-    write_parquet(out / "episodes.parquet", episodes)
-    write_parquet(out / "slots.parquet", slots)
-    if curves:
-        write_parquet(out / "curves.parquet", pd.DataFrame(curves))
+    for name, frame in tables.items():
+        if len(frame):
+            write_parquet(out / f"{name}.parquet", frame)
     write_json(
         out / "meta.json",
         {
-            "scenario": scenario.to_dict(),
-            "scenario_hash": scenario.content_hash(),
-            "profile": profile,
+            "scenario": comparison.base.to_dict(),
+            "sweep": comparison.sweep,
+            "scenarios": [dict(s.to_dict(), scenario_hash=s.content_hash()) for s in comparison.scenarios],
+            "profile": comparison.profile,
             "methods": list(dict.fromkeys(u.method for u in units)),
             "episodes": args.episodes,
             "seed": args.seed,
+            "executor": args.executor,
+            "statistics": dataclasses.asdict(boot),
             "command": [sys.executable, "-m", "lscbench.compare", *(argv if argv is not None else sys.argv[1:])],
             "versions": package_versions(),
             "git_commit": git_commit(),
             "machine": machine(),
             "started": started.isoformat(),
             "finished": datetime.now(timezone.utc).isoformat(),
-            "fitted": {f"{r.unit.method}/run{r.unit.run}": r.fitted for r in results if r.fitted},
+            "resumed_units": [u.key for u in units if u not in todo],
+            "fitted": fitted,
             "errors": errors,
         },
     )

@@ -5,6 +5,9 @@ The harness, not the method, turns what a method did (positions and beamformers)
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -38,7 +41,29 @@ class Unit:
     profile: Profile
     device: str = "cpu"
     agents_dir: str | None = None
-    """Where a learning method's trained agent is saved (``--save-agents``), as ``<method>-run<run>/``."""
+    """Where a learning method's trained agent is saved (``--save-agents``), in a folder named ``label``."""
+
+    @property
+    def label(self) -> str:
+        """``<method>-run<run>-<scenario_hash>``: unique within a comparison, sweeps included."""
+        return f"{self.method}-run{self.run}-{self.scenario.content_hash()}"
+
+    def identity(self) -> dict[str, Any]:
+        """Everything that determines this unit's results (not where they go, nor the device)."""
+        return {
+            "scenario_hash": self.scenario.content_hash(),
+            "method": self.method,
+            "run": self.run,
+            "n_episodes": self.n_episodes,
+            "seed": self.seed,
+            "profile": dataclasses.asdict(self.profile),
+        }
+
+    @property
+    def key(self) -> str:
+        """``label`` plus a hash of ``identity()``: a unit stored under this key can stand in for this one."""
+        text = json.dumps(self.identity(), sort_keys=True, separators=(",", ":"))
+        return f"{self.label}-{hashlib.sha256(text.encode()).hexdigest()[:8]}"
 
 
 @dataclass
@@ -187,7 +212,7 @@ def run_unit(
         result.curves = [dict(r, method=unit.method, run=unit.run) for r in method.fit(s, context)]
         result.fitted = method.fitted_parameters()
         if unit.agents_dir is not None and method.learning:
-            method.save(Path(unit.agents_dir) / f"{unit.method}-run{unit.run}")
+            method.save(Path(unit.agents_dir) / unit.label)
     except Exception:
         fit_error = traceback.format_exc()
         result.errors.append({"method": unit.method, "run": unit.run, "stage": "fit", "traceback": fit_error})

@@ -1,4 +1,8 @@
-"""Executors for units of work (harness §3): in-process, or a local process pool of ``jobs`` workers."""
+"""Executors for units of work (harness §3): in-process, a local process pool of ``jobs`` workers, or Ray tasks.
+
+Each yields a unit's result as soon as it finishes; the caller stores it. Every executor runs the same
+``run_unit``, so they give the same records.
+"""
 
 from __future__ import annotations
 
@@ -66,13 +70,56 @@ def run_local(units: list[Unit], jobs: int, progress: Progress = Progress()) -> 
         _drain(events, progress)
 
 
+def run_ray(units: list[Unit], address: str | None, progress: Progress = Progress()) -> Iterator[UnitResult]:
+    """Run each unit as a Ray task (one CPU each) on the cluster at ``address``; without one, on the Ray instance
+    this process already joined, or else on a new local instance. Needs the ``lscbench[cluster]`` extra."""
+    import ray
+    from ray.util.queue import Queue
+
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=address, include_dashboard=False, logging_level="warning")
+    try:
+        events = Queue()
+        task = ray.remote(num_cpus=1, max_retries=0)(_run_ray_task)
+        submitted = {task.remote(unit, events): unit for unit in units}
+        pending = list(submitted)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1, timeout=0.2)
+            _drain_ray(events, progress)
+            for ref in done:
+                try:
+                    yield ray.get(ref)
+                except Exception:  # the task or its worker died: record the unit as failed, keep the others
+                    yield crashed_unit(submitted[ref], traceback.format_exc())
+        _drain_ray(events, progress)
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _run_ray_task(unit: Unit, events) -> UnitResult:
+    _limit_threads(1)  # a task holds one CPU of the cluster
+    return _run_reporting(unit, events)
+
+
+def _drain_ray(events, progress: Progress) -> None:
+    size = events.qsize()
+    for event in events.get_nowait_batch(size) if size else ():
+        _dispatch(event, progress)
+
+
 def _drain(events, progress: Progress) -> None:
     while True:
         try:
             event = events.get_nowait()
         except queue.Empty:
             return
-        if event is None:
-            progress.on_episode()
-        else:
-            progress.on_training(*event)
+        _dispatch(event, progress)
+
+
+def _dispatch(event, progress: Progress) -> None:
+    if event is None:
+        progress.on_episode()
+    else:
+        progress.on_training(*event)

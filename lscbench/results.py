@@ -1,18 +1,31 @@
-"""Results directories (harness §1): atomic writes of parquet, JSON and text, and the run's metadata."""
+"""Results directories (harness §1, §3): atomic writes of parquet, JSON and text, each unit's stored result,
+and the run's metadata.
+
+A finished unit lives in ``OUT/units/<unit.key>/`` (``episodes.parquet``, ``slots.parquet``, ``curves.parquet``,
+``unit.json``). The folder is written under a temporary name and renamed when complete, so a unit folder that
+exists is whole, whenever the run was killed.
+"""
 
 from __future__ import annotations
 
+import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
+import tempfile
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from lscbench.evaluate import Unit, UnitResult
 from lscbench.files import atomic_write, write_json, write_text  # noqa: F401  (the harness writes through here)
+
+UNITS = "units"
+TABLES = ("episodes", "slots", "curves")
 
 PACKAGES = ("lscbench", "numpy", "scipy", "pandas", "pyarrow", "torch", "cvxpy", "clarabel", "casadi", "gymnasium")
 
@@ -20,6 +33,46 @@ PACKAGES = ("lscbench", "numpy", "scipy", "pandas", "pyarrow", "torch", "cvxpy",
 def write_parquet(path: Path, frame: pd.DataFrame) -> None:
     """Atomically write ``frame`` as parquet (without the pandas index)."""
     atomic_write(Path(path), lambda tmp: frame.to_parquet(tmp, index=False))
+
+
+def unit_dir(out: Path, unit: Unit) -> Path:
+    """Where ``unit``'s result is stored under the results directory ``out``."""
+    return Path(out) / UNITS / unit.key
+
+
+def write_unit(out: Path, result: UnitResult) -> Path:
+    """Store a unit's result atomically: a complete folder under a temporary name, then one rename."""
+    final = unit_dir(out, result.unit)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp"))
+    try:
+        for name in TABLES:
+            pd.DataFrame(getattr(result, name)).to_parquet(tmp / f"{name}.parquet", index=False)
+        record = {"unit": result.unit.identity(), "train_s": result.train_s, "fitted": result.fitted,
+                  "errors": result.errors}
+        (tmp / "unit.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
+        if final.exists():  # a rerun replaces the earlier result (a crash here only loses this unit)
+            shutil.rmtree(final)
+        os.rename(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
+
+
+def read_unit(out: Path, unit: Unit) -> tuple[dict[str, pd.DataFrame], dict[str, Any]] | None:
+    """A stored unit's tables (``episodes``, ``slots``, ``curves``) and its ``unit.json`` record, or None."""
+    folder = unit_dir(out, unit)
+    if not (folder / "unit.json").is_file():
+        return None
+    record = json.loads((folder / "unit.json").read_text())
+    return {name: pd.read_parquet(folder / f"{name}.parquet") for name in TABLES}, record
+
+
+def finished(out: Path, unit: Unit) -> bool:
+    """Whether ``unit`` is stored without errors; ``--resume`` skips exactly these (failed units run again)."""
+    path = unit_dir(out, unit) / "unit.json"
+    return path.is_file() and not json.loads(path.read_text())["errors"]
 
 
 def check_identical_episodes(episodes: pd.DataFrame) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import itertools
 import json
 import math
 import tomllib
@@ -114,6 +115,20 @@ class Scenario:
         """Plain JSON-compatible mapping of every field (tuples become lists)."""
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
+    def columns(self) -> dict[str, Any]:
+        """Every field as a scalar column for results tables: vectors become ``NAME_x``, ``NAME_y`` (``NAME_z``),
+        boxes ``NAME_x_min``, ``NAME_x_max``, ``NAME_y_min``, ``NAME_y_max``."""
+        out: dict[str, Any] = {}
+        for name, value in self.to_dict().items():
+            if not isinstance(value, list):
+                out[name] = value
+            elif isinstance(value[0], list):
+                for axis, (low, high) in zip("xy", value):
+                    out[f"{name}_{axis}_min"], out[f"{name}_{axis}_max"] = low, high
+            else:
+                out.update({f"{name}_{axis}": v for axis, v in zip("xyz", value)})
+        return out
+
     def content_hash(self) -> str:
         """SHA-256 (first 16 hex digits) of the canonical JSON of every field."""
         text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
@@ -192,6 +207,33 @@ def parse_assignment(text: str) -> tuple[str, Any]:
         if raw.replace("_", "").isalnum():
             return name, raw
         raise ConfigError(f"{name}: cannot parse value {raw!r} (use TOML syntax, e.g. 5, 2.5, [0, 10])") from None
+
+
+def parse_sweep(text: str) -> tuple[str, list[Any]]:
+    """``FIELD=V1,V2,...`` → (field, values), each value in TOML syntax (``n_uavs=2,3,4``,
+    ``gbs_xy=[0, 0],[0, 10]``; bare words are taken as strings). Values are checked when the scenarios are built."""
+    name, sep, raw = text.partition("=")
+    name = name.strip()
+    if not sep or not name or not raw.strip():
+        raise ConfigError(f"--sweep: expected FIELD=V1,V2,..., got {text!r}")
+    _reject_unknown({name: None})
+    try:
+        values = tomllib.loads(f"v = [{raw}]")["v"]
+    except tomllib.TOMLDecodeError:
+        values = [part.strip() for part in raw.split(",")]
+        if not all(v.replace("_", "").isalnum() for v in values):
+            raise ConfigError(f"--sweep {name}: cannot parse values {raw!r} (use TOML syntax, e.g. 2,3,4)") from None
+    if len({json.dumps(v) for v in values}) != len(values):
+        raise ConfigError(f"--sweep {name}: a value is listed twice in {raw!r}")
+    return name, values
+
+
+def sweep_scenarios(base: Scenario, sweeps: list[tuple[str, list[Any]]]) -> list[Scenario]:
+    """The cross product of the swept values applied to ``base``, the first sweep varying slowest."""
+    names = [name for name, _ in sweeps]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"--sweep: a field is swept twice: {', '.join(names)}")
+    return [base.replace(**dict(zip(names, combo))) for combo in itertools.product(*(v for _, v in sweeps))]
 
 
 # ---- validation -----------------------------------------------------------------------------------------

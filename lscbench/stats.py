@@ -1,6 +1,12 @@
-"""The summary table of harness §1, from the rows of episodes.parquet."""
+"""Statistics of a comparison (harness §1): the summary table, IQM intervals and probability of improvement.
+
+Everything statistical comes from scipy: the IQM is ``scipy.stats.trim_mean``, intervals are
+``scipy.stats.bootstrap``, and the probability of improvement is the Mann–Whitney U statistic.
+"""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -9,44 +15,147 @@ from scipy import stats
 CONSTRAINTS = ("mission_ok", "power_ok", "speed_ok", "sensing_ok", "feasible")
 
 
+@dataclass(frozen=True)
+class Bootstrap:
+    """How intervals are resampled; recorded in meta.json and under the summary table."""
+
+    reps: int = 2000
+    """Bootstrap resamples per interval."""
+    random_state: int = 0
+    """Seed of the resampling generator, so a table is reproducible."""
+    confidence: float = 0.95
+    """Confidence level of the percentile intervals."""
+
+    def rng(self) -> np.random.Generator:
+        return np.random.default_rng(self.random_state)
+
+    def describe(self) -> str:
+        return (f"{100 * self.confidence:g} % percentile intervals: IQM stratified by run (the episodes of each run "
+                f"resampled), probability of improvement over eval episodes; {self.reps} resamples, "
+                f"random_state {self.random_state}")
+
+
 def iqm(values) -> float:
-    """Interquartile mean: the mean of the middle 50 % (scipy's 25 % trimmed mean)."""
+    """Interquartile mean: the mean of the middle 50 % (scipy's 25 % trimmed mean); NaNs are dropped."""
     values = np.asarray(values, dtype=float)
     values = values[np.isfinite(values)]
     return float(stats.trim_mean(values, 0.25)) if values.size else float("nan")
 
 
-def summary_table(episodes: pd.DataFrame, train_s: dict[str, float]) -> pd.DataFrame:
-    """One row per method, in order of appearance.
+def _pooled_iqm(*strata: np.ndarray, axis: int = -1) -> np.ndarray:
+    return stats.trim_mean(np.concatenate(strata, axis=axis), 0.25, axis=axis)
 
-    Columns: mean and IQM of sum_rate (over runs × episodes), the normalised score against ``random`` and
-    ``sca`` when both ran, mean bf_efficiency, mean sensing_snr_db, the percentage of episodes meeting each constraint (collision-free
-    included) and all of them, median decide_ms, total training seconds, and the count of failed episodes.
+
+def iqm_interval(strata: list[np.ndarray], boot: Bootstrap = Bootstrap()) -> tuple[float, float]:
+    """Stratified-bootstrap interval of the IQM of the pooled values.
+
+    strata: one 1-D array per stratum (per run: its eval-episode values). Each stratum is resampled on its
+    own, so every resample keeps the runs' sizes. NaN for both ends where a stratum has fewer than two
+    finite values (scipy cannot resample it) or all values are equal.
+    """
+    strata = [np.asarray(s, dtype=float)[np.isfinite(s)] for s in strata]
+    if not strata or min(s.size for s in strata) < 2:
+        return float("nan"), float("nan")
+    pooled = np.concatenate(strata)
+    if np.all(pooled == pooled[0]):
+        return float(pooled[0]), float(pooled[0])
+    result = stats.bootstrap(
+        tuple(strata), _pooled_iqm, n_resamples=boot.reps, vectorized=True, method="percentile",
+        confidence_level=boot.confidence, rng=boot.rng(),
+    )
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+@dataclass(frozen=True)
+class Improvement:
+    """P(X > Y): the probability that method X scores higher than Y on a random eval episode and runs."""
+
+    x: str
+    y: str
+    probability: float
+    low: float
+    high: float
+    episodes: int
+
+
+def probability_of_improvement(
+    episodes: pd.DataFrame, x: str, y: str, metric: str = "sum_rate", boot: Bootstrap = Bootstrap()
+) -> Improvement:
+    """P(X > Y) as rliable defines it: per eval episode, the Mann–Whitney U of X's runs against Y's runs
+    divided by n_x·n_y (ties count one half), averaged over the episodes both methods finished.
+
+    episodes: rows of episodes.parquet (one scenario). The interval resamples the eval episodes (percentile
+    bootstrap); NaN where fewer than two episodes are shared.
+    """
+    ok = episodes[episodes["status"] == "ok"]
+    per_episode = []
+    for _, group in ok.groupby("episode_hash", sort=True):
+        a = group.loc[group["method"] == x, metric].to_numpy(float)
+        b = group.loc[group["method"] == y, metric].to_numpy(float)
+        if a.size and b.size:
+            u = stats.mannwhitneyu(a, b, alternative="two-sided").statistic
+            per_episode.append(u / (a.size * b.size))
+    values = np.asarray(per_episode)
+    if values.size == 0:
+        return Improvement(x, y, float("nan"), float("nan"), float("nan"), 0)
+    low = high = float("nan")
+    if values.size >= 2 and not np.all(values == values[0]):
+        result = stats.bootstrap((values,), np.mean, n_resamples=boot.reps, method="percentile",
+                                 confidence_level=boot.confidence, rng=boot.rng())
+        low, high = float(result.confidence_interval.low), float(result.confidence_interval.high)
+    elif values.size >= 2:
+        low = high = float(values[0])
+    return Improvement(x, y, float(values.mean()), low, high, int(values.size))
+
+
+def summary_table(
+    episodes: pd.DataFrame,
+    train_s: dict[tuple[str, str], float],
+    by: list[str] = (),
+    boot: Bootstrap = Bootstrap(),
+) -> pd.DataFrame:
+    """One row per scenario × method, in order of appearance.
+
+    episodes: rows of episodes.parquet. train_s: total training seconds per (scenario_hash, method). by: the
+    scenario columns that tell the swept scenarios apart; they lead the table.
+    Columns: mean and IQM of sum_rate over runs × episodes with the IQM's stratified-bootstrap interval, the
+    normalised score (sum_rate − random) / (sca − random) of the scenario when both ran, mean bf_efficiency and
+    sensing_snr_db, the percentage of episodes meeting each constraint (collision-free included) and all of
+    them, median decide_ms, total training seconds, and the count of failed episodes.
     """
     rows = []
-    for method, group in episodes.groupby("method", sort=False):
+    for (scenario_hash, method), group in episodes.groupby(["scenario_hash", "method"], sort=False):
         ok = group[group["status"] == "ok"]
-        row = {
+        low, high = iqm_interval([g["sum_rate"].to_numpy() for _, g in ok.groupby("run")], boot)
+        row = {name: group[name].iloc[0] for name in by}
+        row.update({
             "method": method + (" (oracle)" if bool(group["oracle"].iloc[0]) else ""),
             "episodes": len(group),
             "sum_rate_mean": ok["sum_rate"].mean(),
             "sum_rate_iqm": iqm(ok["sum_rate"]),
+            "iqm_ci_low": low,
+            "iqm_ci_high": high,
+            "score": float("nan"),
             "bf_efficiency": ok["bf_efficiency"].mean(),
             "sensing_snr_db": ok["sensing_snr_db"].mean(),
             "collision_free_%": 100.0 * float(np.mean(group["n_collisions"] == 0)),
-        }
+        })
         for name in CONSTRAINTS:
             row[f"{name}_%"] = 100.0 * float(group[name].mean())
         row["decide_ms_median"] = ok["decide_ms"].median()
-        row["train_s"] = train_s.get(method, 0.0)
+        row["train_s"] = train_s.get((scenario_hash, method), 0.0)
         row["errors"] = int((group["status"] != "ok").sum())
+        row["_scenario"], row["_method"] = scenario_hash, method
         rows.append(row)
     table = pd.DataFrame(rows)
-    means = dict(zip(episodes["method"].unique(), table["sum_rate_mean"]))
-    if "random" in means and "sca" in means and means["sca"] != means["random"]:
-        lo, hi = means["random"], means["sca"]
-        table.insert(4, "score", (table["sum_rate_mean"] - lo) / (hi - lo))
-    return table
+    for _, index in table.groupby("_scenario", sort=False).groups.items():
+        means = dict(zip(table.loc[index, "_method"], table.loc[index, "sum_rate_mean"]))
+        if "random" in means and "sca" in means and means["sca"] != means["random"]:
+            table.loc[index, "score"] = (table.loc[index, "sum_rate_mean"] - means["random"]) / (
+                means["sca"] - means["random"])
+    if table["score"].isna().all():
+        table = table.drop(columns="score")
+    return table.drop(columns=["_scenario", "_method"])
 
 
 def to_markdown(table: pd.DataFrame) -> str:
