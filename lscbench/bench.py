@@ -1,4 +1,4 @@
-"""``python -m lscbench.bench env|solvers|train``: speed benchmarks. They print their figures and the machine they ran on.
+"""``python -m lscbench.bench env|solvers|train|jobs``: speed benchmarks. They print their figures and the machine they ran on.
 
 Timings are best-of-``repeats`` wall times; compare ratios measured in one run, since machines are noisy.
 """
@@ -6,10 +6,15 @@ Timings are best-of-``repeats`` wall times; compare ratios measured in one run, 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from lscbench.env import BatchEnv, LSCEnv
 from lscbench.episodes import make_episodes
@@ -163,21 +168,56 @@ def bench_train(scenario: Scenario, omegas: tuple[int, ...], episodes_timed: int
     return lines
 
 
+DETERMINISTIC = "random,straight-zf,sca-straight,sca"
+
+
+def bench_jobs(scenario_args: list[str], episodes: int, jobs: tuple[int, ...] = (1, 2)) -> list[str]:
+    """Wall time of one smoke comparison of the deterministic methods at each ``--jobs``, back to back, and the
+    ratio to the first; the comparisons' episodes (timings aside) must agree."""
+    from lscbench import compare
+
+    lines, times, frames = [], [], []
+    with tempfile.TemporaryDirectory(prefix="lscbench-bench-") as tmp:
+        for n in jobs:
+            out = Path(tmp) / f"jobs{n}"
+            args = ["--methods", DETERMINISTIC, "--profile", "smoke", "--episodes", str(episodes), "--jobs", str(n),
+                    "--out", str(out), *scenario_args]
+            with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet), contextlib.redirect_stderr(quiet):
+                tic = time.perf_counter()
+                code = compare.main(args)
+                times.append(time.perf_counter() - tic)
+            if code != 0:
+                raise RuntimeError(f"the comparison with --jobs {n} failed (exit {code})")
+            frames.append(pd.read_parquet(out / "episodes.parquet").drop(columns=["wall_s", "decide_ms"]))
+            lines.append(f"--jobs {n}: {times[-1]:8.1f} s   ({times[-1] / times[0]:.3f} x --jobs {jobs[0]})")
+    same = all(f.equals(frames[0]) for f in frames[1:])
+    lines.append(f"episodes.parquet identical across --jobs (timings aside): {same}")
+    lines.append(f"ratio --jobs {jobs[-1]} / --jobs {jobs[0]} = {times[-1] / times[0]:.3f}   (target <= 0.6)")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lscbench.bench", description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["env", "solvers", "train"], help="which benchmark")
+    parser.add_argument("what", choices=["env", "solvers", "train", "jobs"], help="which benchmark")
     parser.add_argument("--scenario", default="default")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a field")
     parser.add_argument("--repeats", type=int, default=3, help="env: best of this many timings")
     parser.add_argument("--slots", type=int, default=40, help="solvers: slots timed")
     parser.add_argument("--sca-episodes", type=int, default=2, help="solvers: sca episodes timed")
     parser.add_argument("--train-episodes", type=int, default=3, help="train: episodes timed at each omega")
+    parser.add_argument("--eval-episodes", type=int, default=2, help="jobs: eval episodes of the comparison")
     args = parser.parse_args(argv)
-    scenario = Scenario.from_name_or_path(args.scenario)
+    scenario = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
     m = machine()
     print(f"machine: {m['platform']}, {m['processor']}, {m['cpus']} CPUs, Python {m['python']}")
     print(f"scenario: {args.scenario} (N={scenario.n_antennas}, M={scenario.n_uavs}, T={scenario.n_slots})")
     if args.what == "solvers":
         for line in bench_solvers(scenario, args.slots, args.sca_episodes):
+            print(line, flush=True)
+        return 0
+    if args.what == "jobs":
+        scenario_args = ["--scenario", args.scenario, *(f"--set={a}" for a in args.set)]
+        for line in bench_jobs(scenario_args, args.eval_episodes):
             print(line, flush=True)
         return 0
     if args.what == "train":

@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pandas as pd
@@ -39,18 +40,70 @@ def test_compare_random_writes_results(tmp_path):
     assert "random" in (out / "summary.md").read_text()
 
 
-def test_bad_input_is_one_line_without_traceback(tmp_path):
-    for args, field in ((["--methods", "nope"], "methods"), (["--set", "n_uavs=0"], "n_uavs"),
-                        (["--scenario", str(tmp_path / "none.toml")], "scenario"), (["--episodes", "0"], "--episodes")):
-        proc = subprocess.run([sys.executable, "-m", "lscbench.compare", *args, "--out", str(tmp_path / "x")],
-                              capture_output=True, text=True)
-        assert proc.returncode == 2
-        assert proc.stderr.strip().startswith(f"error: {field}") and len(proc.stderr.strip().splitlines()) == 1
-        assert "Traceback" not in proc.stderr
-    assert not (tmp_path / "x").exists()
-    proc = subprocess.run([sys.executable, "-m", "lscbench.compare", "--methods", "nope"],
-                          capture_output=True, text=True)
-    assert "registered: " in proc.stderr and "random" in proc.stderr
+# (command line, the start of its one-line message): harness §4. "{tmp}" is the test's folder.
+BAD_COMMANDS = [
+    (["--methods", "nope"], "error: methods: unknown method 'nope'; registered: "),
+    (["--set", "n_uavs=0"], "error: n_uavs: must be an integer in [1, 8]"),
+    (["--set", "n_slots=1"], "error: n_slots: must be an integer in [2, 10000]"),
+    (["--set", "p_max=inf"], "error: p_max: must be a number in (-inf, inf)"),
+    (["--set", "n_uavs=four"], "error: n_uavs: must be an integer"),
+    (["--set", "antennas=4"], "error: antennas: unknown scenario field; allowed: "),
+    (["--set", "uav_start_box=[[10, 0], [0, 1]]"], "error: uav_start_box: must be [[x_min, x_max]"),
+    (["--set", "n_slots=20"], "error: uav_start_box, uav_end_box: the farthest start-end pair"),
+    (["--set", "n_uavs"], "error: --set: expected FIELD=VALUE"),
+    (["--set", "sensing_constraint=sometimes"], "error: sensing_constraint: must be one of average, per_slot"),
+    (["--scenario", "{tmp}/missing.toml"], "error: scenario: cannot read file"),
+    (["--scenario", "nosuchpreset"], "error: scenario: unknown preset 'nosuchpreset'"),
+    (["--scenario", "{tmp}/unknown_field.toml"], "error: bogus: unknown scenario field"),
+    (["--scenario", "{tmp}/broken.toml"], "error: scenario: {tmp}/broken.toml is not valid TOML"),
+    (["--scenario", "{tmp}/wrong_type.toml"], "error: n_uavs: must be an integer in [1, 8], got 'four'"),
+    (["--scenario", "{tmp}/nan_power.toml"], "error: p_max: must be a number"),
+    (["--profile", "huge"], "error: profile: must be one of smoke, quick, paper"),
+    (["--episodes", "0"], "error: --episodes: must be an integer >= 1"),
+    (["--episodes", "many"], "error: argument --episodes: invalid int value: 'many'"),
+    (["--seed", "-1"], "error: --seed: must be an integer >= 0"),
+    (["--sweep", "n_uavs=2,9"], "error: n_uavs: must be an integer in [1, 8]"),
+    (["--sweep", "n_uavs"], "error: --sweep: expected FIELD=V1,V2,..."),
+    (["--sweep", "n_uavs=2,2"], "error: --sweep n_uavs: a value is listed twice"),
+    (["--sweep", "n_uavs=2,3", "--set", "n_uavs=2"], "error: --sweep n_uavs: the field is also given with --set"),
+    (["--vs", "random"], "error: --vs: expected two different methods A,B"),
+    (["--methods", "random,straight-zf", "--vs", "random,sca"], "error: --vs: 'sca' is not among"),
+    (["--executor", "dask"], "error: --executor: must be one of local, ray"),
+    (["--ray-address", "auto"], "error: --ray-address: only with --executor ray"),
+    (["--device", "tpu"], "error: --device: must be cpu, cuda or cuda:N"),
+    (["--no-such-flag"], "error: unrecognized arguments: --no-such-flag"),
+]
+
+
+def test_bad_input_is_one_line_without_traceback_and_loses_nothing(tmp_path):
+    (tmp_path / "unknown_field.toml").write_text("n_uavs = 3\nbogus = 1\n")
+    (tmp_path / "broken.toml").write_text("n_uavs = = 3\n")
+    (tmp_path / "wrong_type.toml").write_text('n_uavs = "four"\n')
+    (tmp_path / "nan_power.toml").write_text("p_max = nan\n")
+    out = tmp_path / "earlier"
+    out.mkdir()
+    (out / "summary.md").write_text("an earlier run\n")
+
+    def run(case):
+        args, message = case
+        args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+        proc = subprocess.run([sys.executable, "-m", "lscbench.compare", *args, "--out", str(out), "--resume"],
+                              capture_output=True, text=True, cwd=tmp_path)
+        return args, message.replace("{tmp}", str(tmp_path)), proc
+
+    assert len(BAD_COMMANDS) >= 15
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for args, message, proc in pool.map(run, BAD_COMMANDS):
+            assert proc.returncode == 2, (args, proc.stderr)
+            assert proc.stderr.startswith(message), (args, proc.stderr)
+            assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr, args
+            assert proc.stdout == "", args
+    assert sorted(p.name for p in out.iterdir()) == ["summary.md"]
+    assert (out / "summary.md").read_text() == "an earlier run\n"
+    proc = subprocess.run([sys.executable, "-m", "lscbench.compare", "--resume"], capture_output=True, text=True,
+                          cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.startswith("error: --resume: give the results directory")
+    assert not (tmp_path / "results").exists()
 
 
 def test_process_pool_gives_the_same_records_as_in_process():

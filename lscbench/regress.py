@@ -1,0 +1,158 @@
+"""``python -m lscbench.regress [--update]``: regression checks on the benchmark's own numbers (harness §5).
+
+Each file ``benchmarks/reference/<name>.json`` holds one comparison (scenario, overrides, profile, episodes,
+seed, methods), per-metric tolerances for deterministic and for learning methods, and each method's reference
+numbers. The check reruns the comparison and fails, naming method, metric, reference, value and tolerance,
+when a number leaves its tolerance. ``--update`` rewrites the reference numbers from the rerun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from lscbench import compare, methods
+from lscbench.results import git_commit, machine, package_versions, write_json
+from lscbench.scenario import ConfigError, Scenario
+from lscbench.stats import summary_table
+
+DEFAULT_REFERENCES = Path("benchmarks") / "reference"
+METRICS = ("sum_rate_mean", "sum_rate_iqm", "sensing_snr_db", "collision_free_%", "mission_ok_%", "power_ok_%",
+           "speed_ok_%", "sensing_ok_%", "feasible_%")
+
+
+def compare_arguments(comparison: dict[str, Any], out: Path, jobs: int) -> list[str]:
+    """The ``lscbench.compare`` command line of a reference file's ``comparison`` block."""
+    args = ["--scenario", comparison["scenario"], "--profile", comparison["profile"],
+            "--episodes", str(comparison["episodes"]), "--seed", str(comparison["seed"]),
+            "--methods", ",".join(comparison["methods"]), "--jobs", str(jobs), "--out", str(out)]
+    for assignment in comparison.get("set", []):
+        args += ["--set", assignment]
+    return args
+
+
+def reference_scenario(comparison: dict[str, Any]) -> Scenario:
+    return Scenario.from_name_or_path(comparison["scenario"]).with_overrides(comparison.get("set", []))
+
+
+def measure(comparison: dict[str, Any], jobs: int) -> dict[str, dict[str, float]]:
+    """Rerun a reference comparison; each method's numbers of ``METRICS``."""
+    with tempfile.TemporaryDirectory(prefix="lscbench-regress-") as tmp:
+        code = compare.main(compare_arguments(comparison, Path(tmp) / "r", jobs))
+        if code != 0:
+            raise RuntimeError(f"the comparison failed with exit code {code}")
+        episodes = pd.read_parquet(Path(tmp) / "r" / "episodes.parquet")
+    table = summary_table(episodes, {})
+    table["method"] = table["method"].str.removesuffix(" (oracle)")
+    return {row["method"]: {m: float(row[m]) for m in METRICS} for row in table.to_dict("records")}
+
+
+def within(reference: float, value: float, tolerance: dict[str, float]) -> bool:
+    """|value − reference| ≤ abs + rel·|reference|; NaN matches only NaN."""
+    if math.isnan(reference) or math.isnan(value):
+        return math.isnan(reference) and math.isnan(value)
+    allowed = tolerance.get("abs", 0.0) + tolerance.get("rel", 0.0) * abs(reference)
+    return abs(value - reference) <= allowed
+
+
+def tolerance_text(tolerance: dict[str, float]) -> str:
+    return " + ".join(f"{kind} {tolerance[kind]:g}" for kind in ("abs", "rel") if kind in tolerance)
+
+
+def drifts(reference: dict[str, Any], measured: dict[str, dict[str, float]]) -> list[str]:
+    """One line per number outside its tolerance, and per method missing from either side."""
+    lines = []
+    expected_methods = reference.get("methods", {})
+    for method, expected in expected_methods.items():
+        kind = "learning" if methods.get(method).learning else "deterministic"
+        if method not in measured:
+            lines.append(f"{method}: in the reference but not measured")
+            continue
+        for metric, tolerance in reference["tolerances"][kind].items():
+            ref, value = expected[metric], measured[method][metric]
+            if not within(ref, value, tolerance):
+                lines.append(f"{method} {metric}: reference {ref:.10g}, value {value:.10g}, "
+                             f"tolerance {tolerance_text(tolerance)} ({kind})")
+    for method in measured.keys() - expected_methods.keys():
+        lines.append(f"{method}: measured but not in the reference (run --update)")
+    return lines
+
+
+def load_reference(path: Path) -> dict[str, Any]:
+    """Read and check one reference file; every problem is a one-line ConfigError."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"reference {path}: cannot read it as JSON: {exc}") from None
+    for key in ("comparison", "tolerances"):
+        if key not in data:
+            raise ConfigError(f"reference {path}: missing {key!r}")
+    for kind in ("deterministic", "learning"):
+        for metric, tolerance in data["tolerances"].get(kind, {}).items():
+            if metric not in METRICS or not tolerance or set(tolerance) - {"abs", "rel"}:
+                raise ConfigError(f"reference {path}: tolerances.{kind}.{metric} must be a metric of "
+                                  f"{', '.join(METRICS)} with 'abs' and/or 'rel'")
+    methods.parse_method_list(",".join(data["comparison"]["methods"]))
+    reference_scenario(data["comparison"])
+    return data
+
+
+def check_file(path: Path, update: bool, jobs: int) -> list[str]:
+    """Rerun one reference; returns its drift lines (none after ``update``, which rewrites the file)."""
+    reference = load_reference(path)
+    scenario_hash = reference_scenario(reference["comparison"]).content_hash()
+    measured = measure(reference["comparison"], jobs)
+    if update:
+        reference.update(
+            scenario_hash=scenario_hash,
+            methods=measured,
+            updated={"at": datetime.now(timezone.utc).isoformat(), "git_commit": git_commit(),
+                     "machine": machine(), "versions": package_versions()},
+        )
+        write_json(path, reference)
+        return []
+    lines = drifts(reference, measured)
+    if reference.get("scenario_hash") != scenario_hash:
+        lines.insert(0, f"scenario_hash: reference {reference.get('scenario_hash')}, value {scenario_hash} "
+                        "(the scenario itself changed)")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = compare.OneLineParser(prog="python -m lscbench.regress", description=__doc__.splitlines()[0])
+    parser.add_argument("--update", action="store_true", help="rewrite the reference numbers from this rerun")
+    parser.add_argument("--references", default=str(DEFAULT_REFERENCES), help="folder of reference .json files")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes of each comparison (>= 1)")
+    args = parser.parse_args(argv)
+    files = sorted(Path(args.references).glob("*.json"))
+    try:
+        if args.jobs < 1:
+            raise ConfigError(f"--jobs: must be an integer >= 1, got {args.jobs}")
+        if not files:
+            raise ConfigError(f"--references: no .json reference files in {args.references!r}")
+        for path in files:
+            load_reference(path)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    failed = 0
+    for path in files:
+        lines = check_file(path, args.update, args.jobs)
+        status = "updated" if args.update else ("ok" if not lines else f"{len(lines)} drift(s)")
+        print(f"regress {path.name}: {status}")
+        for line in lines:
+            print(f"regress {path.name}: drift: {line}", file=sys.stderr)
+        failed += bool(lines)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,199 @@
+"""The harness at scale: statistics, sweeps, resume after a kill, fault isolation, Ray, regression checks."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lscbench import Scenario, compare, methods, regress
+from lscbench.scenario import ConfigError, parse_sweep, sweep_scenarios
+from lscbench.stats import Bootstrap, iqm, iqm_interval, probability_of_improvement
+
+SMALL = ["--set", "n_antennas=4", "--set", "n_uavs=2", "--set", "n_slots=20", "--set", "uav_speed=20"]
+VARYING = ["wall_s", "decide_ms"]  # timing columns: the only ones that may differ between two runs
+
+
+def episodes_of(out: Path) -> pd.DataFrame:
+    return pd.read_parquet(out / "episodes.parquet").drop(columns=VARYING)
+
+
+# ---- statistics -----------------------------------------------------------------------------------------
+def test_stratified_interval_keeps_each_run_whole():
+    """With each run's episodes all equal, every stratified resample is the same multiset, so the interval
+    collapses onto the IQM; an unstratified resample of the same values would spread."""
+    strata = [np.full(10, 1.0), np.full(3, 50.0), np.full(3, 100.0)]
+    low, high = iqm_interval(strata)
+    pooled = np.concatenate(strata)
+    assert low == pytest.approx(iqm(pooled)) and high == pytest.approx(iqm(pooled))
+
+
+def test_iqm_interval_covers_the_iqm_and_is_reproducible(rng):
+    strata = [rng.normal(10, 2, 16), rng.normal(12, 2, 16)]
+    low, high = iqm_interval(strata)
+    assert low < iqm(np.concatenate(strata)) < high
+    assert (low, high) == iqm_interval(strata)
+    wider = iqm_interval(strata, Bootstrap(confidence=0.99))
+    assert wider[0] <= low and wider[1] >= high
+    assert np.isnan(iqm_interval([np.array([1.0, 2.0]), np.array([3.0])])[0])  # a stratum of one value
+
+
+def test_probability_of_improvement_matches_pair_counting(rng):
+    rows = []
+    for episode in range(6):
+        for method, runs, shift in (("a", 3, 0.3), ("b", 2, 0.0)):
+            for run in range(runs):
+                value = float(np.round(rng.normal(shift, 1.0), 1))  # rounding makes ties
+                rows.append({"method": method, "run": run, "episode_hash": f"e{episode}", "sum_rate": value,
+                             "status": "ok"})
+    frame = pd.DataFrame(rows)
+    counted = []
+    for _, group in frame.groupby("episode_hash"):
+        a = group.loc[group["method"] == "a", "sum_rate"].to_numpy()
+        b = group.loc[group["method"] == "b", "sum_rate"].to_numpy()
+        counted.append(np.mean([(x > y) + 0.5 * (x == y) for x in a for y in b]))
+    ab = probability_of_improvement(frame, "a", "b")
+    ba = probability_of_improvement(frame, "b", "a")
+    assert ab.probability == pytest.approx(np.mean(counted), abs=1e-12)
+    assert ab.probability + ba.probability == pytest.approx(1.0, abs=1e-12)
+    assert ab.low <= ab.probability <= ab.high and ab.episodes == 6
+
+
+# ---- sweeps ---------------------------------------------------------------------------------------------
+def test_sweeps_are_a_cross_product_in_order():
+    base = Scenario.preset("default")
+    scenarios = sweep_scenarios(base, [parse_sweep("n_uavs=2,3"), parse_sweep("n_slots=40,50")])
+    assert [(s.n_uavs, s.n_slots) for s in scenarios] == [(2, 40), (2, 50), (3, 40), (3, 50)]
+    assert parse_sweep("gbs_xy=[0, 0],[0, 10]") == ("gbs_xy", [[0, 0], [0, 10]])
+    assert parse_sweep("sensing_constraint=average,per_slot")[1] == ["average", "per_slot"]
+    with pytest.raises(ConfigError, match="^n_uavs: must be an integer"):
+        sweep_scenarios(base, [parse_sweep("n_uavs=2,0")])
+
+
+def test_a_sweep_shares_the_target_paths_and_labels_every_row(tmp_path):
+    out = tmp_path / "r"
+    assert compare.main(["--methods", "random,straight-zf", "--episodes", "2", "--jobs", "1", "--sweep",
+                         "n_uavs=2,3", "--vs", "random,straight-zf", "--out", str(out)]) == 0
+    episodes = pd.read_parquet(out / "episodes.parquet")
+    assert len(episodes) == 2 * 2 * 2 and episodes.groupby(["n_uavs", "method"]).size().eq(2).all()
+    assert episodes.groupby("n_uavs")["scenario_hash"].nunique().eq(1).all()
+    assert episodes["scenario_hash"].nunique() == 2 and (episodes["n_slots"] == 40).all()
+    for name in ("uav_start_box_x_min", "target_start_z", "sensing_gain_db"):
+        assert name in episodes.columns
+    slots = pd.read_parquet(out / "slots.parquet")
+    targets = {m: g.sort_values(["episode", "slot"])[["target_x", "target_y", "target_z"]].to_numpy()
+               for m, g in slots[slots["method"] == "random"].groupby("n_uavs")}
+    np.testing.assert_array_equal(targets[2], targets[3])  # system-model §8: part 0 depends only on the target
+    assert "u2_x" in slots.columns and slots.loc[slots["n_uavs"] == 2, "u2_x"].isna().all()
+    summary = (out / "summary.md").read_text()
+    assert summary.startswith("| n_uavs | method |") and summary.count("P(random > straight-zf)") == 2
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["sweep"] == {"n_uavs": [2, 3]} and [s["n_uavs"] for s in meta["scenarios"]] == [2, 3]
+
+
+# ---- fault isolation and resume ------------------------------------------------------------------------
+def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path):
+    args = ["--methods", "random,straight-zf,deeplsc", "--profile", "smoke", "--episodes", "2", "--jobs", "1",
+            "--sweep", "sensing_gain_db=72,66", *SMALL]
+    reference = tmp_path / "uninterrupted"
+    assert compare.main([*args, "--out", str(reference)]) == 0
+
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "lscbench.compare", *args, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    units = out / "units"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if units.is_dir() and any(not p.name.startswith(".") for p in units.iterdir()):
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = [p for p in units.iterdir() if not p.name.startswith(".")]
+    assert 1 <= len(done) < 6, "the kill should land between the first and the last unit"
+    assert not (out / "episodes.parquet").exists()
+
+    assert compare.main([*args, "--out", str(out), "--resume"]) == 0
+    meta = json.loads((out / "meta.json").read_text())
+    assert len(meta["resumed_units"]) == len(done)
+    resumed, uninterrupted = episodes_of(out), episodes_of(reference)
+    assert not resumed.duplicated(["scenario_hash", "method", "run", "episode"]).any()
+    pd.testing.assert_frame_equal(resumed, uninterrupted)
+    for name in ("slots", "curves"):
+        pd.testing.assert_frame_equal(pd.read_parquet(out / f"{name}.parquet"),
+                                      pd.read_parquet(reference / f"{name}.parquet"))
+
+
+class FailingFit(methods.CausalMethod):
+    name = "test-failing-fit"
+
+    def fit(self, scenario, context):
+        raise RuntimeError("no convergence")
+
+
+def test_a_failing_unit_is_recorded_the_others_go_on_and_resume_retries_it(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(methods.registry._REGISTRY, FailingFit.name, FailingFit)
+    out = tmp_path / "r"
+    args = ["--methods", f"random,{FailingFit.name}", "--episodes", "2", "--jobs", "1", "--out", str(out), *SMALL]
+    assert compare.main(args) == 1
+    assert "1 failure(s)" in capsys.readouterr().err
+    episodes = pd.read_parquet(out / "episodes.parquet")
+    assert list(episodes.groupby("method", sort=False)["status"].unique().map(tuple)) == [("ok",), ("error",)]
+    meta = json.loads((out / "meta.json").read_text())
+    assert [e["stage"] for e in meta["errors"]] == ["fit"] and "no convergence" in meta["errors"][0]["traceback"]
+    assert compare.main([*args, "--resume"]) == 1
+    assert "resume: 1 of 2 units already finished" in capsys.readouterr().err
+
+
+def test_ray_executor_gives_the_local_episodes(tmp_path):
+    ray = pytest.importorskip("ray")  # the lscbench[cluster] extra; CI installs it
+    args = ["--methods", "random,straight-zf,deeplsc", "--profile", "smoke", "--episodes", "2", *SMALL]
+    assert compare.main([*args, "--jobs", "2", "--out", str(tmp_path / "local")]) == 0
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="warning")
+    try:
+        assert compare.main([*args, "--executor", "ray", "--out", str(tmp_path / "ray")]) == 0
+        assert compare.main([*args, "--executor", "ray", "--out", str(tmp_path / "ray"), "--resume"]) == 0
+    finally:
+        ray.shutdown()
+    pd.testing.assert_frame_equal(episodes_of(tmp_path / "ray"), episodes_of(tmp_path / "local"))
+    assert len(json.loads((tmp_path / "ray" / "meta.json").read_text())["resumed_units"]) == 3
+
+
+# ---- regression checks ----------------------------------------------------------------------------------
+def test_regress_passes_on_a_rerun_and_names_a_perturbed_number(tmp_path, capsys):
+    path = tmp_path / "tiny-smoke.json"
+    path.write_text(json.dumps({
+        "comparison": {"scenario": "default", "set": SMALL[1::2], "profile": "smoke", "episodes": 2, "seed": 0,
+                       "methods": ["random", "straight-zf"]},
+        "tolerances": {"deterministic": {m: {"rel": 1e-6} for m in regress.METRICS}, "learning": {}},
+    }))
+    assert regress.main(["--update", "--references", str(tmp_path), "--jobs", "1"]) == 0
+    reference = json.loads(path.read_text())
+    assert set(reference["methods"]) == {"random", "straight-zf"}
+    assert regress.main(["--references", str(tmp_path), "--jobs", "1"]) == 0
+    value = reference["methods"]["straight-zf"]["sum_rate_mean"]
+    reference["methods"]["straight-zf"]["sum_rate_mean"] = value * (1 + 1e-5)
+    path.write_text(json.dumps(reference))
+    capsys.readouterr()
+    assert regress.main(["--references", str(tmp_path), "--jobs", "1"]) == 1
+    drift = [line for line in capsys.readouterr().err.splitlines() if "drift:" in line]
+    assert len(drift) == 1
+    assert drift[0].startswith(f"regress tiny-smoke.json: drift: straight-zf sum_rate_mean: reference "
+                               f"{value * (1 + 1e-5):.10g}, value {value:.10g}, tolerance rel 1e-06")
+
+
+def test_committed_references_are_complete():
+    files = sorted((Path(__file__).parents[1] / "benchmarks" / "reference").glob("*.json"))
+    assert files
+    for path in files:
+        reference = regress.load_reference(path)
+        assert set(reference["methods"]) == set(reference["comparison"]["methods"])
+        for kind in ("deterministic", "learning"):
+            assert set(reference["tolerances"][kind]) == set(regress.METRICS)
+        assert reference["scenario_hash"] == regress.reference_scenario(reference["comparison"]).content_hash()
