@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import sys
 import tempfile
@@ -188,12 +189,29 @@ def bench_jobs(scenario_args: list[str], episodes: int, jobs: tuple[int, ...] = 
                 times.append(time.perf_counter() - tic)
             if code != 0:
                 raise RuntimeError(f"the comparison with --jobs {n} failed (exit {code})")
-            frames.append(pd.read_parquet(out / "episodes.parquet").drop(columns=["wall_s", "decide_ms"]))
-            lines.append(f"--jobs {n}: {times[-1]:8.1f} s   ({times[-1] / times[0]:.3f} x --jobs {jobs[0]})")
+            rows = pd.read_parquet(out / "episodes.parquet")
+            frames.append(rows.drop(columns=["wall_s", "decide_ms"]))
+            unit_s = unit_seconds(out, rows)
+            lines.append(f"--jobs {n}: {times[-1]:8.1f} s   ({times[-1] / times[0]:.3f} x --jobs {jobs[0]}); units: "
+                         + ", ".join(f"{k} {v:.1f} s" for k, v in unit_s.items()))
+            if n == jobs[0]:
+                serial_unit_s = unit_s
     same = all(f.equals(frames[0]) for f in frames[1:])
     lines.append(f"episodes.parquet identical across --jobs (timings aside): {same}")
+    largest = max(serial_unit_s, key=serial_unit_s.get)
+    lines.append(f"largest unit {largest}: {serial_unit_s[largest] / times[0]:.3f} of the --jobs {jobs[0]} time, a floor "
+                 "on the ratio that no schedule of whole units beats")
     lines.append(f"ratio --jobs {jobs[-1]} / --jobs {jobs[0]} = {times[-1] / times[0]:.3f}   (target <= 0.6)")
     return lines
+
+
+def unit_seconds(out: Path, episodes: pd.DataFrame) -> dict[str, float]:
+    """Seconds per method of one comparison's units: fit time plus the eval episodes' wall time."""
+    seconds = episodes.groupby("method", sort=False)["wall_s"].sum().to_dict()
+    for record in (out / "units").glob("*/unit.json"):
+        stored = json.loads(record.read_text())
+        seconds[stored["unit"]["method"]] += stored["train_s"]
+    return seconds
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -162,11 +162,10 @@ def _parse_versus(text: str, names: list[str]) -> tuple[str, str]:
 def training_display(bar: tqdm) -> Callable[[Unit, dict], None]:
     """A training callback that advances ``bar`` and shows the episode and the moving averages of sum_rate and
     of the (linear) average SNR, in dB, of the unit that reported last."""
-    windows: dict[tuple[str, int], tuple[deque, deque]] = {}
+    windows: dict[str, tuple[deque, deque]] = {}
 
     def on_training(unit: Unit, record: dict) -> None:
-        rates, snrs = windows.setdefault((unit.method, unit.run), (deque(maxlen=MOVING_AVERAGE),
-                                                                    deque(maxlen=MOVING_AVERAGE)))
+        rates, snrs = windows.setdefault(unit.label, (deque(maxlen=MOVING_AVERAGE), deque(maxlen=MOVING_AVERAGE)))
         rates.append(record["sum_rate"])
         snrs.append(db_to_linear(record["sensing_snr_db"]))
         bar.set_postfix_str(

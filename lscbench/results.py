@@ -48,8 +48,9 @@ def write_unit(out: Path, result: UnitResult) -> Path:
     try:
         for name in TABLES:
             pd.DataFrame(getattr(result, name)).to_parquet(tmp / f"{name}.parquet", index=False)
+        # The commit is kept per unit: a resumed run may assemble units that different code versions made.
         record = {"unit": result.unit.identity(), "train_s": result.train_s, "fitted": result.fitted,
-                  "errors": result.errors}
+                  "errors": result.errors, "git_commit": git_commit()}
         (tmp / "unit.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
         if final.exists():  # a rerun replaces the earlier result (a crash here only loses this unit)
             shutil.rmtree(final)
