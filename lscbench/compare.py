@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import importlib.util
 import json
@@ -21,7 +22,7 @@ from tqdm import tqdm
 
 from lscbench import methods
 from lscbench.evaluate import Unit, UnitResult
-from lscbench.executors import Progress, run_local, run_ray
+from lscbench.executors import Progress, ray_session, run_local, run_ray
 from lscbench.profiles import PROFILES, get_profile
 from lscbench.results import (
     TABLES,
@@ -31,6 +32,7 @@ from lscbench.results import (
     machine,
     package_versions,
     read_unit,
+    remove_partial_units,
     write_json,
     write_parquet,
     write_text,
@@ -181,7 +183,7 @@ def training_display(bar: tqdm) -> Callable[[Unit, dict], None]:
 def execute(units: list[Unit], args: argparse.Namespace, progress: Progress) -> Iterator[UnitResult]:
     """The chosen executor over ``units``."""
     if args.executor == "ray":
-        return run_ray(units, args.ray_address, progress)
+        return run_ray(units, progress)
     return run_local(units, args.jobs, progress)
 
 
@@ -231,15 +233,24 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     units = comparison.units
     todo = [u for u in units if not (args.resume and finished(out, u))]
-    if args.resume:
-        print(f"resume: {len(units) - len(todo)} of {len(units)} units already finished in {out}", file=sys.stderr)
 
-    n_training = sum(comparison.profile["training_episodes"] for u in todo if methods.get(u.method).learning)
-    with tqdm(total=n_training, desc="training", unit="ep", file=sys.stderr, disable=not n_training) as train_bar, \
-            tqdm(total=len(todo) * args.episodes, desc="episodes", unit="ep", file=sys.stderr) as bar:
-        progress = Progress(on_episode=lambda: bar.update(1), on_training=training_display(train_bar))
-        for result in execute(todo, args, progress) if todo else ():
-            write_unit(out, result)
+    with contextlib.ExitStack() as stack:
+        if args.executor == "ray" and todo:
+            try:
+                stack.enter_context(ray_session(args.ray_address))
+            except ConfigError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2
+        if args.resume:
+            remove_partial_units(out)
+            print(f"resume: {len(units) - len(todo)} of {len(units)} units already finished in {out}",
+                  file=sys.stderr)
+        n_training = sum(comparison.profile["training_episodes"] for u in todo if methods.get(u.method).learning)
+        with tqdm(total=n_training, desc="training", unit="ep", file=sys.stderr, disable=not n_training) as tbar, \
+                tqdm(total=len(todo) * args.episodes, desc="episodes", unit="ep", file=sys.stderr) as bar:
+            progress = Progress(on_episode=lambda: bar.update(1), on_training=training_display(tbar))
+            for result in execute(todo, args, progress) if todo else ():
+                write_unit(out, result)
 
     tables, train_s, fitted, errors = assemble(out, units)
     episodes = tables["episodes"]

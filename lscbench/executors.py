@@ -12,10 +12,12 @@ import queue
 import traceback
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
 from lscbench.evaluate import Unit, UnitResult, crashed_unit, run_unit
+from lscbench.scenario import ConfigError
 
 
 @dataclass(frozen=True)
@@ -46,13 +48,15 @@ def _limit_threads(threads: int) -> None:
 
 def run_local(units: list[Unit], jobs: int, progress: Progress = Progress()) -> Iterator[UnitResult]:
     """Yield each unit's result as it finishes, reporting progress through ``progress``."""
-    if jobs == 1 or len(units) == 1:
+    if jobs == 1:
         for unit in units:
             yield run_unit(unit, progress.on_episode, lambda record, unit=unit: progress.on_training(unit, record))
         return
     ctx = mp.get_context("spawn")  # fork is unsafe once torch or BLAS threads exist
     workers = min(jobs, len(units))
-    threads = max(1, (os.cpu_count() or 1) // workers)  # workers share the cores instead of oversubscribing
+    # Workers share the cores instead of oversubscribing them. The count depends on --jobs alone, so a resumed
+    # run trains with the threads of an uninterrupted one.
+    threads = max(1, (os.cpu_count() or 1) // jobs)
     with ctx.Manager() as manager, ProcessPoolExecutor(
         max_workers=workers, mp_context=ctx, initializer=_limit_threads, initargs=(threads,)
     ) as pool:
@@ -70,20 +74,38 @@ def run_local(units: list[Unit], jobs: int, progress: Progress = Progress()) -> 
         _drain(events, progress)
 
 
-def run_ray(units: list[Unit], address: str | None, progress: Progress = Progress()) -> Iterator[UnitResult]:
-    """Run each unit as a Ray task (one CPU each) on the cluster at ``address``; without one, on the Ray instance
-    this process already joined, or else on a new local instance. Needs the ``lscbench[cluster]`` extra."""
+@contextmanager
+def ray_session(address: str | None) -> Iterator[None]:
+    """Join the Ray cluster at ``address`` (or the instance this process already joined, or a new local one) for
+    the block; a cluster this call started is shut down after it. Failing to start or join is a ConfigError."""
     import ray
-    from ray.util.queue import Queue
 
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(address=address, include_dashboard=False, logging_level="warning")
+        try:
+            ray.init(address=address, include_dashboard=False, logging_level="warning")
+        except Exception as exc:  # Ray raises ConnectionError, ValueError, RuntimeError ... by cause
+            where = f"at {address!r}" if address else "locally"
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ConfigError(f"--ray-address: cannot start or join Ray {where}: {reason}") from None
     try:
-        events = Queue()
-        task = ray.remote(num_cpus=1, max_retries=0)(_run_ray_task)
-        submitted = {task.remote(unit, events): unit for unit in units}
-        pending = list(submitted)
+        yield
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def run_ray(units: list[Unit], progress: Progress = Progress()) -> Iterator[UnitResult]:
+    """Run each unit as a Ray task holding one CPU, inside a ``ray_session``. Needs the ``lscbench[cluster]``
+    extra."""
+    import ray
+    from ray.util.queue import Queue
+
+    events = Queue()
+    task = ray.remote(num_cpus=1, max_retries=0)(_run_ray_task)
+    submitted = {task.remote(unit, events): unit for unit in units}
+    pending = list(submitted)
+    try:
         while pending:
             done, pending = ray.wait(pending, num_returns=1, timeout=0.2)
             _drain_ray(events, progress)
@@ -94,8 +116,8 @@ def run_ray(units: list[Unit], address: str | None, progress: Progress = Progres
                     yield crashed_unit(submitted[ref], traceback.format_exc())
         _drain_ray(events, progress)
     finally:
-        if started_here:
-            ray.shutdown()
+        for ref in pending:  # stopped early (Ctrl-C, a failed write): free the cluster
+            ray.cancel(ref)
 
 
 def _run_ray_task(unit: Unit, events) -> UnitResult:

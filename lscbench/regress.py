@@ -68,46 +68,58 @@ def tolerance_text(tolerance: dict[str, float]) -> str:
 
 
 def drifts(reference: dict[str, Any], measured: dict[str, dict[str, float]]) -> list[str]:
-    """One line per number outside its tolerance, and per method missing from either side."""
+    """One line per number outside its tolerance, and per method that did not report."""
     lines = []
-    expected_methods = reference.get("methods", {})
-    for method, expected in expected_methods.items():
+    for method in reference["comparison"]["methods"]:
         kind = "learning" if methods.get(method).learning else "deterministic"
         if method not in measured:
             lines.append(f"{method}: in the reference but not measured")
             continue
         for metric, tolerance in reference["tolerances"][kind].items():
-            ref, value = expected[metric], measured[method][metric]
+            ref, value = reference["methods"][method][metric], measured[method][metric]
             if not within(ref, value, tolerance):
                 lines.append(f"{method} {metric}: reference {ref:.10g}, value {value:.10g}, "
                              f"tolerance {tolerance_text(tolerance)} ({kind})")
-    for method in measured.keys() - expected_methods.keys():
-        lines.append(f"{method}: measured but not in the reference (run --update)")
     return lines
 
 
-def load_reference(path: Path) -> dict[str, Any]:
-    """Read and check one reference file; every problem is a one-line ConfigError."""
+def load_reference(path: Path, with_numbers: bool = True) -> dict[str, Any]:
+    """Read and check one reference file; every problem is a one-line ConfigError.
+
+    Both kinds of method need a tolerance for every metric, and deterministic ones at most 1e-6 relative
+    (harness §5). ``with_numbers``: the file must also hold every method's numbers (not before ``--update``).
+    """
     try:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ConfigError(f"reference {path}: cannot read it as JSON: {exc}") from None
-    for key in ("comparison", "tolerances"):
-        if key not in data:
-            raise ConfigError(f"reference {path}: missing {key!r}")
+    comparison = data.get("comparison")
+    keys = ("scenario", "profile", "episodes", "seed", "methods")
+    if not isinstance(comparison, dict) or any(key not in comparison for key in keys):
+        raise ConfigError(f"reference {path}: 'comparison' must give {', '.join(keys)} (and optionally set)")
     for kind in ("deterministic", "learning"):
-        for metric, tolerance in data["tolerances"].get(kind, {}).items():
-            if metric not in METRICS or not tolerance or set(tolerance) - {"abs", "rel"}:
-                raise ConfigError(f"reference {path}: tolerances.{kind}.{metric} must be a metric of "
-                                  f"{', '.join(METRICS)} with 'abs' and/or 'rel'")
-    methods.parse_method_list(",".join(data["comparison"]["methods"]))
-    reference_scenario(data["comparison"])
+        tolerances = data.get("tolerances", {}).get(kind, {})
+        for metric in METRICS:
+            tolerance = tolerances.get(metric)
+            if not isinstance(tolerance, dict) or not tolerance or set(tolerance) - {"abs", "rel"}:
+                raise ConfigError(f"reference {path}: tolerances.{kind}.{metric} must be an object with 'abs' "
+                                  "and/or 'rel'")
+            if kind == "deterministic" and (tolerance.get("abs", 0) != 0 or tolerance.get("rel", 0) > 1e-6):
+                raise ConfigError(f"reference {path}: tolerances.deterministic.{metric} may be at most rel 1e-06")
+    methods.parse_method_list(",".join(comparison["methods"]))
+    reference_scenario(comparison)
+    if with_numbers:
+        numbers = data.get("methods", {})
+        for method in comparison["methods"]:
+            missing = [m for m in METRICS if m not in numbers.get(method, {})]
+            if missing:
+                raise ConfigError(f"reference {path}: no reference {', '.join(missing)} for {method}; run --update")
     return data
 
 
 def check_file(path: Path, update: bool, jobs: int) -> list[str]:
     """Rerun one reference; returns its drift lines (none after ``update``, which rewrites the file)."""
-    reference = load_reference(path)
+    reference = load_reference(path, with_numbers=not update)
     scenario_hash = reference_scenario(reference["comparison"]).content_hash()
     measured = measure(reference["comparison"], jobs)
     if update:
@@ -139,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         if not files:
             raise ConfigError(f"--references: no .json reference files in {args.references!r}")
         for path in files:
-            load_reference(path)
+            load_reference(path, with_numbers=not args.update)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -46,6 +46,7 @@ def write_unit(out: Path, result: UnitResult) -> Path:
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp"))
     try:
+        tmp.chmod(0o755)  # mkdtemp makes it private; a results folder is meant to be shared
         for name in TABLES:
             pd.DataFrame(getattr(result, name)).to_parquet(tmp / f"{name}.parquet", index=False)
         # The commit is kept per unit: a resumed run may assemble units that different code versions made.
@@ -68,6 +69,14 @@ def read_unit(out: Path, unit: Unit) -> tuple[dict[str, pd.DataFrame], dict[str,
         return None
     record = json.loads((folder / "unit.json").read_text())
     return {name: pd.read_parquet(folder / f"{name}.parquet") for name in TABLES}, record
+
+
+def remove_partial_units(out: Path) -> list[Path]:
+    """Delete the temporary folders that units killed while being stored left behind; returns them."""
+    leftovers = sorted((Path(out) / UNITS).glob(".*.tmp"))
+    for folder in leftovers:
+        shutil.rmtree(folder, ignore_errors=True)
+    return leftovers
 
 
 def finished(out: Path, unit: Unit) -> bool:

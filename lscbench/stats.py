@@ -30,9 +30,10 @@ class Bootstrap:
         return np.random.default_rng(self.random_state)
 
     def describe(self) -> str:
-        return (f"{100 * self.confidence:g} % percentile intervals: IQM stratified by run (the episodes of each run "
-                f"resampled), probability of improvement over eval episodes; {self.reps} resamples, "
-                f"random_state {self.random_state}")
+        return (f"{100 * self.confidence:g} % percentile bootstrap intervals ({self.reps} resamples, random_state "
+                f"{self.random_state}): the IQM's resamples runs and eval episodes independently (the episodes are "
+                "shared by all runs, so a resampled episode counts for every resampled run); the probability of "
+                "improvement's resamples eval episodes")
 
 
 def iqm(values) -> float:
@@ -42,33 +43,39 @@ def iqm(values) -> float:
     return float(stats.trim_mean(values, 0.25)) if values.size else float("nan")
 
 
-def _pooled_iqm(*strata: np.ndarray, axis: int = -1) -> np.ndarray:
-    return stats.trim_mean(np.concatenate(strata, axis=axis), 0.25, axis=axis)
+def iqm_interval(scores: np.ndarray, boot: Bootstrap = Bootstrap()) -> tuple[float, float]:
+    """Bootstrap interval of the IQM of a runs × episodes score matrix.
 
-
-def iqm_interval(strata: list[np.ndarray], boot: Bootstrap = Bootstrap()) -> tuple[float, float]:
-    """Stratified-bootstrap interval of the IQM of the pooled values.
-
-    strata: one 1-D array per stratum (per run: its eval-episode values). Each stratum is resampled on its
-    own, so every resample keeps the runs' sizes. NaN for both ends where a stratum has fewer than two
-    finite values (scipy cannot resample it) or all values are equal.
+    scores: (R, E); row r holds run r's scores on the E eval episodes, which every run shares. Runs and episodes
+    are resampled independently (a crossed bootstrap through ``scipy.stats.bootstrap``, whose samples here are the
+    run and episode indices), so the interval carries both the training-seed and the episode variation; with one
+    run only the episodes are resampled. Episodes that some run failed (NaN) are left out. Returns (low, high):
+    NaN where fewer than two episodes remain, and (v, v) where every score is v.
     """
-    strata = [np.asarray(s, dtype=float)[np.isfinite(s)] for s in strata]
-    if not strata or min(s.size for s in strata) < 2:
+    scores = np.asarray(scores, dtype=float)
+    scores = scores[:, np.all(np.isfinite(scores), axis=0)]
+    n_runs, n_episodes = scores.shape
+    if n_episodes < 2:
         return float("nan"), float("nan")
-    pooled = np.concatenate(strata)
-    if np.all(pooled == pooled[0]):
-        return float(pooled[0]), float(pooled[0])
-    result = stats.bootstrap(
-        tuple(strata), _pooled_iqm, n_resamples=boot.reps, vectorized=True, method="percentile",
-        confidence_level=boot.confidence, rng=boot.rng(),
-    )
+    if np.all(scores == scores.flat[0]):
+        return float(scores.flat[0]), float(scores.flat[0])
+
+    def resampled_iqm(*indices: np.ndarray, axis: int = -1) -> np.ndarray:
+        runs = indices[0].astype(int) if n_runs > 1 else np.zeros(indices[-1].shape[:-1] + (1,), int)
+        episodes = indices[-1].astype(int)
+        picked = scores[runs[..., :, None], episodes[..., None, :]]  # (..., R, E)
+        return stats.trim_mean(picked.reshape(*picked.shape[:-2], -1), 0.25, axis=-1)
+
+    samples = (np.arange(n_runs), np.arange(n_episodes)) if n_runs > 1 else (np.arange(n_episodes),)
+    result = stats.bootstrap(samples, resampled_iqm, n_resamples=boot.reps, vectorized=True, method="percentile",
+                             confidence_level=boot.confidence, rng=boot.rng(), batch=200)
     return float(result.confidence_interval.low), float(result.confidence_interval.high)
 
 
 @dataclass(frozen=True)
 class Improvement:
-    """P(X > Y): the probability that method X scores higher than Y on a random eval episode and runs."""
+    """P(X > Y): the probability that a run of method X scores higher than a run of Y on a random eval episode,
+    with its interval and the number of eval episodes it averages over."""
 
     x: str
     y: str
@@ -84,12 +91,13 @@ def probability_of_improvement(
     """P(X > Y) as rliable defines it: per eval episode, the Mann–Whitney U of X's runs against Y's runs
     divided by n_x·n_y (ties count one half), averaged over the episodes both methods finished.
 
-    episodes: rows of episodes.parquet (one scenario). The interval resamples the eval episodes (percentile
-    bootstrap); NaN where fewer than two episodes are shared.
+    episodes: rows of episodes.parquet; the episodes of different scenarios are told apart by scenario_hash, so
+    a sweep's probability averages over all its scenarios' episodes (select one scenario's rows for one). The
+    interval resamples the eval episodes (percentile bootstrap); NaN where fewer than two episodes are shared.
     """
     ok = episodes[episodes["status"] == "ok"]
     per_episode = []
-    for _, group in ok.groupby("episode_hash", sort=True):
+    for _, group in ok.groupby(["scenario_hash", "episode_hash"], sort=True):
         a = group.loc[group["method"] == x, metric].to_numpy(float)
         b = group.loc[group["method"] == y, metric].to_numpy(float)
         if a.size and b.size:
@@ -118,15 +126,15 @@ def summary_table(
 
     episodes: rows of episodes.parquet. train_s: total training seconds per (scenario_hash, method). by: the
     scenario columns that tell the swept scenarios apart; they lead the table.
-    Columns: mean and IQM of sum_rate over runs × episodes with the IQM's stratified-bootstrap interval, the
-    normalised score (sum_rate − random) / (sca − random) of the scenario when both ran, mean bf_efficiency and
-    sensing_snr_db, the percentage of episodes meeting each constraint (collision-free included) and all of
-    them, median decide_ms, total training seconds, and the count of failed episodes.
+    Columns: mean and IQM of sum_rate over runs × episodes with the IQM's bootstrap interval
+    (``iqm_interval``), the normalised score (sum_rate − random) / (sca − random) of the scenario when both ran,
+    mean bf_efficiency and sensing_snr_db, the percentage of episodes meeting each constraint (collision-free
+    included) and all of them, median decide_ms, total training seconds, and the count of failed episodes.
     """
     rows = []
     for (scenario_hash, method), group in episodes.groupby(["scenario_hash", "method"], sort=False):
         ok = group[group["status"] == "ok"]
-        low, high = iqm_interval([g["sum_rate"].to_numpy() for _, g in ok.groupby("run")], boot)
+        low, high = iqm_interval(group.pivot(index="run", columns="episode", values="sum_rate").to_numpy(), boot)
         row = {name: group[name].iloc[0] for name in by}
         row.update({
             "method": method + (" (oracle)" if bool(group["oracle"].iloc[0]) else ""),

@@ -65,6 +65,8 @@ BAD_COMMANDS = [
     (["--sweep", "n_uavs=2,9"], "error: n_uavs: must be an integer in [1, 8]"),
     (["--sweep", "n_uavs"], "error: --sweep: expected FIELD=V1,V2,..."),
     (["--sweep", "n_uavs=2,2"], "error: --sweep n_uavs: a value is listed twice"),
+    (["--sweep", "p_max=40,40.0"], "error: --sweep: {'p_max': 40.0} and {'p_max': 40} are the same scenario"),
+    (["--jobs", "0"], "error: --jobs: must be an integer >= 1"),
     (["--sweep", "n_uavs=2,3", "--set", "n_uavs=2"], "error: --sweep n_uavs: the field is also given with --set"),
     (["--vs", "random"], "error: --vs: expected two different methods A,B"),
     (["--methods", "random,straight-zf", "--vs", "random,sca"], "error: --vs: 'sca' is not among"),

@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -25,23 +26,33 @@ def episodes_of(out: Path) -> pd.DataFrame:
 
 
 # ---- statistics -----------------------------------------------------------------------------------------
-def test_stratified_interval_keeps_each_run_whole():
-    """With each run's episodes all equal, every stratified resample is the same multiset, so the interval
-    collapses onto the IQM; an unstratified resample of the same values would spread."""
-    strata = [np.full(10, 1.0), np.full(3, 50.0), np.full(3, 100.0)]
-    low, high = iqm_interval(strata)
-    pooled = np.concatenate(strata)
-    assert low == pytest.approx(iqm(pooled)) and high == pytest.approx(iqm(pooled))
+def test_iqm_interval_treats_shared_episodes_as_one_sample(rng):
+    """Every run plays the same eval episodes: copies of one run add no information, so the interval must not
+    narrow (resampling each run's episodes on its own would shrink it by about sqrt(5))."""
+    scores = rng.normal(10, 3, 16)[None]
+    one = iqm_interval(scores)
+    five = iqm_interval(np.repeat(scores, 5, axis=0))
+    assert five[1] - five[0] == pytest.approx(one[1] - one[0], rel=0.1)
+
+
+def test_iqm_interval_carries_the_run_to_run_variation():
+    """Runs that differ only by an offset, on episodes that all score alike within a run: the spread comes from
+    the runs alone and must show in the interval."""
+    scores = np.arange(4.0)[:, None] + np.zeros((4, 16))
+    low, high = iqm_interval(scores)
+    assert low < iqm(scores.ravel()) < high and high - low >= 1.0
 
 
 def test_iqm_interval_covers_the_iqm_and_is_reproducible(rng):
-    strata = [rng.normal(10, 2, 16), rng.normal(12, 2, 16)]
-    low, high = iqm_interval(strata)
-    assert low < iqm(np.concatenate(strata)) < high
-    assert (low, high) == iqm_interval(strata)
-    wider = iqm_interval(strata, Bootstrap(confidence=0.99))
+    scores = rng.normal(10, 2, (2, 16)) + np.array([[0.0], [2.0]])
+    low, high = iqm_interval(scores)
+    assert low < iqm(scores.ravel()) < high
+    assert (low, high) == iqm_interval(scores)
+    wider = iqm_interval(scores, Bootstrap(confidence=0.99))
     assert wider[0] <= low and wider[1] >= high
-    assert np.isnan(iqm_interval([np.array([1.0, 2.0]), np.array([3.0])])[0])  # a stratum of one value
+    scores[1, 3] = np.nan  # an episode that one run failed is left out for every run
+    assert iqm_interval(scores) == iqm_interval(np.delete(scores, 3, axis=1))
+    assert np.isnan(iqm_interval(scores[:, :1])[0])
 
 
 def test_probability_of_improvement_matches_pair_counting(rng):
@@ -50,8 +61,8 @@ def test_probability_of_improvement_matches_pair_counting(rng):
         for method, runs, shift in (("a", 3, 0.3), ("b", 2, 0.0)):
             for run in range(runs):
                 value = float(np.round(rng.normal(shift, 1.0), 1))  # rounding makes ties
-                rows.append({"method": method, "run": run, "episode_hash": f"e{episode}", "sum_rate": value,
-                             "status": "ok"})
+                rows.append({"method": method, "run": run, "scenario_hash": "s", "episode_hash": f"e{episode}",
+                             "sum_rate": value, "status": "ok"})
     frame = pd.DataFrame(rows)
     counted = []
     for _, group in frame.groupby("episode_hash"):
@@ -74,6 +85,8 @@ def test_sweeps_are_a_cross_product_in_order():
     assert parse_sweep("sensing_constraint=average,per_slot")[1] == ["average", "per_slot"]
     with pytest.raises(ConfigError, match="^n_uavs: must be an integer"):
         sweep_scenarios(base, [parse_sweep("n_uavs=2,0")])
+    with pytest.raises(ConfigError, match="are the same scenario"):
+        sweep_scenarios(base, [parse_sweep("p_max=40,40.0")])
 
 
 def test_a_sweep_shares_the_target_paths_and_labels_every_row(tmp_path):
@@ -118,10 +131,12 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path):
     done = [p for p in units.iterdir() if not p.name.startswith(".")]
     assert 1 <= len(done) < 6, "the kill should land between the first and the last unit"
     assert not (out / "episodes.parquet").exists()
+    (units / f".{done[0].name}.abc.tmp").mkdir(exist_ok=True)  # as a kill during a unit's write leaves it
 
     assert compare.main([*args, "--out", str(out), "--resume"]) == 0
     meta = json.loads((out / "meta.json").read_text())
     assert len(meta["resumed_units"]) == len(done)
+    assert not list(units.glob(".*.tmp"))
     resumed, uninterrupted = episodes_of(out), episodes_of(reference)
     assert not resumed.duplicated(["scenario_hash", "method", "run", "episode"]).any()
     pd.testing.assert_frame_equal(resumed, uninterrupted)
@@ -154,15 +169,23 @@ def test_a_failing_unit_is_recorded_the_others_go_on_and_resume_retries_it(tmp_p
 def test_ray_executor_gives_the_local_episodes(tmp_path):
     ray = pytest.importorskip("ray")  # the lscbench[cluster] extra; CI installs it
     args = ["--methods", "random,straight-zf,deeplsc", "--profile", "smoke", "--episodes", "2", *SMALL]
-    assert compare.main([*args, "--jobs", "2", "--out", str(tmp_path / "local")]) == 0
+    # One worker per CPU gives every local worker one torch thread, as a Ray task has.
+    assert compare.main([*args, "--jobs", str(os.cpu_count()), "--out", str(tmp_path / "local")]) == 0
+    out = tmp_path / "ray"
+    assert compare.main([*args, "--executor", "ray", "--out", str(out)]) == 0  # starts and stops its own Ray
+    assert not ray.is_initialized()
+    pd.testing.assert_frame_equal(episodes_of(out), episodes_of(tmp_path / "local"))
+    redone = next((out / "units").glob("deeplsc-*"))
+    shutil.rmtree(redone)
     ray.init(num_cpus=2, include_dashboard=False, logging_level="warning")
     try:
-        assert compare.main([*args, "--executor", "ray", "--out", str(tmp_path / "ray")]) == 0
-        assert compare.main([*args, "--executor", "ray", "--out", str(tmp_path / "ray"), "--resume"]) == 0
+        assert compare.main([*args, "--executor", "ray", "--out", str(out), "--resume"]) == 0
     finally:
         ray.shutdown()
-    pd.testing.assert_frame_equal(episodes_of(tmp_path / "ray"), episodes_of(tmp_path / "local"))
-    assert len(json.loads((tmp_path / "ray" / "meta.json").read_text())["resumed_units"]) == 3
+    assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 2 and redone.is_dir()
+    pd.testing.assert_frame_equal(episodes_of(out), episodes_of(tmp_path / "local"))
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "curves.parquet"),
+                                  pd.read_parquet(tmp_path / "local" / "curves.parquet"))
 
 
 # ---- regression checks ----------------------------------------------------------------------------------
@@ -171,8 +194,10 @@ def test_regress_passes_on_a_rerun_and_names_a_perturbed_number(tmp_path, capsys
     path.write_text(json.dumps({
         "comparison": {"scenario": "default", "set": SMALL[1::2], "profile": "smoke", "episodes": 2, "seed": 0,
                        "methods": ["random", "straight-zf"]},
-        "tolerances": {"deterministic": {m: {"rel": 1e-6} for m in regress.METRICS}, "learning": {}},
+        "tolerances": {kind: {m: {"rel": 1e-6} for m in regress.METRICS} for kind in ("deterministic", "learning")},
     }))
+    with pytest.raises(ConfigError, match="no reference sum_rate_mean, .* for random; run --update"):
+        regress.load_reference(path)
     assert regress.main(["--update", "--references", str(tmp_path), "--jobs", "1"]) == 0
     reference = json.loads(path.read_text())
     assert set(reference["methods"]) == {"random", "straight-zf"}
