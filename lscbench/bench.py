@@ -1,4 +1,6 @@
-"""``python -m lscbench.bench env|solvers|train|jobs``: speed benchmarks. They print their figures and the machine they ran on.
+"""``python -m lscbench.bench env|solvers|train|jobs``: speed benchmarks.
+
+They print their figures and the machine they ran on.
 
 Timings are best-of-``repeats`` wall times; compare ratios measured in one run, since machines are noisy.
 """
@@ -199,8 +201,8 @@ def bench_jobs(scenario_args: list[str], episodes: int, jobs: tuple[int, ...] = 
     same = all(f.equals(frames[0]) for f in frames[1:])
     lines.append(f"episodes.parquet identical across --jobs (timings aside): {same}")
     largest = max(serial_unit_s, key=serial_unit_s.get)
-    lines.append(f"largest unit {largest}: {serial_unit_s[largest] / times[0]:.3f} of the --jobs {jobs[0]} time, a floor "
-                 "on the ratio that no schedule of whole units beats")
+    lines.append(f"largest unit {largest}: {serial_unit_s[largest] / times[0]:.3f} of the --jobs {jobs[0]} time, "
+                 "a floor on the ratio that no schedule of whole units beats")
     lines.append(f"ratio --jobs {jobs[-1]} / --jobs {jobs[0]} = {times[-1] / times[0]:.3f}   (target <= 0.6)")
     return lines
 

@@ -217,8 +217,8 @@ def versus_lines(episodes: pd.DataFrame, comparison: Comparison, boot: Bootstrap
         where = ", ".join(f"{name}={rows[name].iloc[0]}" for name in comparison.swept) if len(rows) else ""
         for a, b in comparison.versus:
             p = probability_of_improvement(rows, a, b, boot=boot)
-            lines.append(f"P({a} > {b}) in sum_rate = {p.probability:.3f}  "
-                         f"[{p.low:.3f}, {p.high:.3f}] over {p.episodes} eval episodes" + (f"  ({where})" if where else ""))
+            lines.append(f"P({a} > {b}) in sum_rate = {p.probability:.3f}  [{p.low:.3f}, {p.high:.3f}] over "
+                         f"{p.episodes} eval episodes" + (f"  ({where})" if where else ""))
     return lines
 
 
