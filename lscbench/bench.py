@@ -21,7 +21,7 @@ import pandas as pd
 
 from lscbench.env import BatchEnv, LSCEnv
 from lscbench.episodes import make_episodes
-from lscbench.results import machine
+from lscbench.results import UNITS, machine
 from lscbench.scenario import Scenario
 
 
@@ -210,7 +210,7 @@ def bench_jobs(scenario_args: list[str], episodes: int, jobs: tuple[int, ...] = 
 def unit_seconds(out: Path, episodes: pd.DataFrame) -> dict[str, float]:
     """Seconds per method of one comparison's units: fit time plus the eval episodes' wall time."""
     seconds = episodes.groupby("method", sort=False)["wall_s"].sum().to_dict()
-    for record in (out / "units").glob("*/unit.json"):
+    for record in (out / UNITS).glob("*/unit.json"):
         stored = json.loads(record.read_text())
         seconds[stored["unit"]["method"]] += stored["train_s"]
     return seconds

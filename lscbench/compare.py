@@ -6,7 +6,6 @@ import argparse
 import contextlib
 import dataclasses
 import importlib.util
-import json
 import os
 import sys
 from collections import deque
@@ -146,7 +145,7 @@ def plan_comparison(args: argparse.Namespace, out: Path) -> Comparison:
         for run in range(runs if methods.get(name).learning else 1)  # runs differ only in training seeds
     ]
     columns = [scenario.columns() for scenario in scenarios]
-    swept = [name for name in columns[0] if len({json.dumps(c[name]) for c in columns}) > 1]
+    swept = [name for name in columns[0] if len({c[name] for c in columns}) > 1]
     return Comparison(base, dict(sweeps), scenarios, units, dict(dataclasses.asdict(profile), runs=runs), swept,
                       versus)
 
@@ -196,15 +195,16 @@ def assemble(out: Path, units: list[Unit]) -> tuple[dict[str, pd.DataFrame], dic
     fitted, errors = {}, []
     for unit in units:
         tables, record = read_unit(out, unit)
-        columns = dict(unit.scenario.columns(), scenario_hash=unit.scenario.content_hash())
+        scenario_hash = unit.scenario.content_hash()
+        columns = dict(unit.scenario.columns(), scenario_hash=scenario_hash)
         for name, frame in tables.items():
             if len(frame):
                 frames[name].append(frame.assign(**columns))
-        key = (unit.scenario.content_hash(), unit.method)
+        key = (scenario_hash, unit.method)
         train_s[key] = train_s.get(key, 0.0) + record["train_s"]
         if record["fitted"]:
             fitted[unit.label] = record["fitted"]
-        errors.extend(dict(e, scenario_hash=unit.scenario.content_hash()) for e in record["errors"])
+        errors.extend(dict(e, scenario_hash=scenario_hash) for e in record["errors"])
     tables = {name: pd.concat(parts, ignore_index=True) if parts else pd.DataFrame() for name, parts in frames.items()}
     return tables, train_s, fitted, errors
 

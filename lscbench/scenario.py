@@ -233,13 +233,15 @@ def sweep_scenarios(base: Scenario, sweeps: list[tuple[str, list[Any]]]) -> list
     names = [name for name, _ in sweeps]
     if len(set(names)) != len(names):
         raise ConfigError(f"--sweep: a field is swept twice: {', '.join(names)}")
-    scenarios = [base.replace(**dict(zip(names, combo))) for combo in itertools.product(*(v for _, v in sweeps))]
-    seen: dict[str, dict[str, Any]] = {}
-    for scenario, combo in zip(scenarios, itertools.product(*(v for _, v in sweeps))):
+    scenarios, seen = [], {}
+    for combo in itertools.product(*(values for _, values in sweeps)):
         point = dict(zip(names, combo))
-        if scenario.content_hash() in seen:  # e.g. 40 and 40.0: one scenario, which would run twice
-            raise ConfigError(f"--sweep: {point} and {seen[scenario.content_hash()]} are the same scenario")
-        seen[scenario.content_hash()] = point
+        scenario = base.replace(**point)
+        digest = scenario.content_hash()
+        if digest in seen:  # e.g. 40 and 40.0: one scenario, which would run twice
+            raise ConfigError(f"--sweep: {point} and {seen[digest]} are the same scenario")
+        seen[digest] = point
+        scenarios.append(scenario)
     return scenarios
 
 
