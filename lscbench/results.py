@@ -35,6 +35,11 @@ def write_parquet(path: Path, frame: pd.DataFrame) -> None:
     atomic_write(Path(path), lambda tmp: frame.to_parquet(tmp, index=False))
 
 
+def write_csv(path: Path, frame: pd.DataFrame) -> None:
+    """Atomically write ``frame`` as CSV (without the pandas index)."""
+    atomic_write(Path(path), lambda tmp: frame.to_csv(tmp, index=False))
+
+
 def unit_dir(out: Path, unit: Unit) -> Path:
     """Where ``unit``'s result is stored under the results directory ``out``."""
     return Path(out) / UNITS / unit.key

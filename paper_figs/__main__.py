@@ -1,0 +1,179 @@
+"""``python -m paper_figs``: the paper's §V figures and tables from lscbench results directories (harness §6)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from lscbench import compare
+from lscbench.episodes import make_episodes
+from lscbench.files import write_text
+from lscbench.profiles import PROFILES, get_profile
+from lscbench.results import write_csv
+from lscbench.scenario import ConfigError, Scenario
+from lscbench.stats import Bootstrap, to_markdown
+from paper_figs import claims, data, figures, tables
+
+FIELD_LABELS = {"n_uavs": "number of UAVs M", "n_slots": "time slots per flight T"}
+FIGURE_NAMES = {"n_uavs": ("fig5_sum_rate_vs_n_uavs", "table3_constraints_vs_n_uavs", "Table III"),
+                "n_slots": ("fig6_sum_rate_vs_n_slots", "table4_constraints_vs_n_slots", "Table IV")}
+PAPER_TABLES = {"n_uavs": claims.PAPER_TABLE_III, "n_slots": claims.PAPER_TABLE_IV}
+
+
+def build_parser() -> compare.OneLineParser:
+    parser = compare.OneLineParser(prog="python -m paper_figs",
+                                   description="Rebuild the paper's §V figures and tables from results directories.")
+    parser.add_argument("--results", action="append", default=[], metavar="DIR",
+                        help="a compare --out folder (repeatable; default: the --run folders under --root)")
+    parser.add_argument("--profile", default="quick", help=f"training budget: {', '.join(PROFILES)}")
+    parser.add_argument("--run", action="store_true", help="first run or resume the comparisons the figures need")
+    parser.add_argument("--root", default=None, help="where --run keeps its comparisons "
+                                                     "(default: results/paper-figs/<profile>)")
+    parser.add_argument("--out", default=None, help="output folder (default: paper_figs/out/<profile>)")
+    parser.add_argument("--scenario", default="default", help="the base scenario: a preset or a .toml file")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a field of the base scenario")
+    parser.add_argument("--episodes", type=int, default=16, help="eval episodes of each --run comparison (>= 1)")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes of each --run comparison (>= 1)")
+    parser.add_argument("--episode", type=int, default=0, help="eval episode of the trajectory figure (>= 0)")
+    parser.add_argument("--uav", type=int, default=0, help="UAV of the trajectory figure (0 … M−1)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    started = time.perf_counter()
+    try:
+        base = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
+        get_profile(args.profile)
+        if args.uav < 0 or args.uav >= base.n_uavs:
+            raise ConfigError(f"--uav: must be in 0 … {base.n_uavs - 1} (the base scenario's UAVs), got {args.uav}")
+        if args.episode < 0:
+            raise ConfigError(f"--episode: must be >= 0, got {args.episode}")
+        root = Path(args.root or Path("results") / "paper-figs" / args.profile)
+        status = run_comparisons(args, root) if args.run else 0
+        directories = [Path(d) for d in args.results] or [
+            root / c.name for c in data.PLAN if (root / c.name / "episodes.parquet").is_file()]
+        if not directories:
+            raise ConfigError(f"--results: no results under {root}; run with --run, or name folders with --results")
+        results = data.load_results(directories)
+        recorded = data.select(results.slots, base)["episode"]
+        if len(recorded) and args.episode not in set(recorded):
+            raise ConfigError(f"--episode: the results hold eval episodes {recorded.min()} … {recorded.max()} "
+                              f"of the base scenario, got {args.episode}")
+        out = Path(args.out or Path(__file__).parent / "out" / args.profile)
+        out.mkdir(parents=True, exist_ok=True)
+        written, skipped = build_outputs(results, base, args, out, runs_text(directories))
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for path in written:
+        print(f"wrote {path}")
+    for line in skipped:
+        print(f"skipped {line}", file=sys.stderr)
+    print(f"paper_figs: {len(written)} files in {out} from {', '.join(map(str, directories))} "
+          f"({time.perf_counter() - started:.1f} s)")
+    return status
+
+
+def run_comparisons(args, root: Path) -> int:
+    """Run or resume each comparison of ``data.PLAN`` in ``root``; 1 if any unit failed, else 0."""
+    status = 0
+    for comparison in data.PLAN:
+        argv = comparison.arguments(root, args.profile, args.scenario, args.set, args.jobs) + [
+            "--episodes", str(args.episodes)]
+        print("paper_figs: python -m lscbench.compare " + " ".join(argv), file=sys.stderr)
+        code = compare.main(argv)
+        if code == 2:
+            raise ConfigError(f"--run: lscbench.compare rejected {' '.join(argv)}")
+        status = max(status, code)
+    return status
+
+
+def runs_text(directories: list[Path]) -> str:
+    """'profile P, R runs' from the folders' meta.json, for the claims table."""
+    profiles = set()
+    for directory in directories:
+        meta = Path(directory) / "meta.json"
+        if meta.is_file():
+            profile = json.loads(meta.read_text())["profile"]
+            profiles.add(f"profile {profile['name']}, runs {profile['runs']}")
+    return "; ".join(sorted(profiles)) or "profile unknown"
+
+
+def write_table(frame: pd.DataFrame, stem: Path, markdown: str | None = None) -> list[Path]:
+    """``stem``.csv and ``stem``.md (``markdown``, or the frame as a Markdown table)."""
+    write_csv(stem.with_suffix(".csv"), frame)
+    write_text(stem.with_suffix(".md"), markdown if markdown is not None else to_markdown(frame))
+    return [stem.with_suffix(".csv"), stem.with_suffix(".md")]
+
+
+def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: str) -> tuple[list[Path], list[str]]:
+    """Every figure and table whose rows the results hold; returns the files written and what was skipped."""
+    boot = Bootstrap()
+    written, skipped, found = [], [], []
+    episodes = data.select(results.episodes, base)
+    slots = data.select(results.slots, base)
+    curves = data.select(results.curves, base) if len(results.curves) else results.curves
+    if len(episodes) == 0:
+        skipped.append(f"Fig. 3, Table II, Fig. 4: no results for the base scenario {base.content_hash()}")
+    else:
+        bound = float(tables.oracle_bound(slots).get(base.content_hash(), float("nan")))
+        if len(curves):
+            figure = figures.learning_curves(curves, figures.reference_levels(episodes, bound))
+            written += figures.save(figure, out / "fig3_learning_curves")
+            convergence = tables.convergence_table(curves)
+            written += write_table(convergence, out / "convergence")
+            found.append(claims.convergence_claim(convergence, runs))
+        else:
+            skipped.append("Fig. 3: no training curves for the base scenario")
+        sensing = tables.sensing_table(episodes, curves, base.snr_min)
+        written += write_table(sensing, out / "table2_sensing_snr")
+        found += claims.sensing_claims(sensing, base.snr_min, runs)
+        written += trajectory_figure(slots, base, args, out)
+        written += write_table(tables.versus_table(episodes, slots, None, boot), out / "summary_base_scenario")
+        found += claims.relative_claims(episodes, runs, boot)
+    for field in ("n_uavs", "n_slots"):
+        figure_name, table_name, paper_name = FIGURE_NAMES[field]
+        rows = data.select(results.episodes, base, vary=field)
+        if rows[field].nunique() < 2:
+            skipped.append(f"{figure_name}, {table_name}: results hold {rows[field].nunique()} value(s) of {field}")
+            continue
+        versus = tables.versus_table(rows, data.select(results.slots, base, vary=field), field, boot)
+        written += figures.save(figures.versus(versus, field, FIELD_LABELS[field]), out / figure_name)
+        written += write_table(versus, out / f"{figure_name}")
+        constraints = tables.constraint_table(rows, field)
+        written += write_table(constraints, out / table_name, tables.constraint_markdown(constraints, field))
+        found += claims.grid_claims(constraints, field, PAPER_TABLES[field], paper_name, runs)
+        found += claims.gap_claims(rows, field, runs, boot)
+        found += claims.monotone_claims(rows, field, runs)
+        if field == "n_slots":
+            found += claims.every_point_claim(rows, runs)
+    table = claims.claims_table(found)
+    written += write_table(table, out / "claims")
+    return written, skipped
+
+
+def trajectory_figure(slots: pd.DataFrame, base: Scenario, args, out: Path) -> list[Path]:
+    """Fig. 4 from the recorded positions of run 0 of every method on eval episode ``--episode``.
+
+    The start and destination come from the seeded episode (system-model §8), checked against the recorded
+    episode hash, so the figure cannot pair a trajectory with another episode's endpoints.
+    """
+    chosen = slots[(slots["episode"] == args.episode) & (slots["run"] == 0)]
+    seed = int(chosen["seed"].iloc[0])
+    episode = make_episodes(base, 1, seed=seed, first=args.episode)
+    if episode.hash(0) != chosen["episode_hash"].iloc[0]:
+        raise ConfigError(f"--scenario: eval episode {args.episode} of the base scenario does not match the "
+                          f"recorded one (hash {chosen['episode_hash'].iloc[0]})")
+    figure = figures.trajectories(chosen, args.uav, base.gbs_xy, episode.uav_start[0, args.uav],
+                                  episode.uav_end[0, args.uav])
+    return figures.save(figure, out / "fig4_trajectories")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

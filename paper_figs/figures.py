@@ -1,0 +1,143 @@
+"""The paper's figures, drawn with matplotlib from tables of recorded results.
+
+Each method keeps one colour, marker and line style in every figure, so the figures also read in greyscale.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; no display is assumed
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from lscbench.files import atomic_write  # noqa: E402
+from paper_figs.data import ORACLE, methods_present  # noqa: E402
+from paper_figs.tables import moving_average  # noqa: E402
+
+LABELS = {"deeplsc": "DeepLSC", "deeplsc-cne": "DeepLSC-CNE", "deeplsc-cer": "DeepLSC-CER",
+          "deeplsc-w": "DeepLSC-w", "ac2": "AC2", "sca-straight": "SCA, straight flight", "sca": "SCA oracle"}
+# Colour-blind-safe colours (Okabe–Ito), each with its own marker and dash so that greyscale prints separate them.
+STYLES = {
+    "deeplsc": ("#0072B2", "o", "-"), "deeplsc-cne": ("#E69F00", "s", "--"), "deeplsc-cer": ("#009E73", "^", "-."),
+    "deeplsc-w": ("#CC79A7", "v", (0, (1, 1))), "ac2": ("#D55E00", "D", (0, (5, 1, 1, 1))),
+    "sca-straight": ("#56B4E9", "P", (0, (3, 1, 1, 1, 1, 1))), "sca": ("#000000", "X", "-"),
+}
+BOUND_STYLE = {"color": "0.45", "linestyle": (0, (6, 2)), "linewidth": 1.6}
+BOUND_LABEL = "DPC bound, oracle's trajectory"
+RATE_LABEL = "sum-rate over the episode [bps/Hz]"
+
+
+def style(method: str) -> dict:
+    """Plot keywords of ``method``: label, colour, marker and line style (grey solid for unknown methods)."""
+    color, marker, dash = STYLES.get(method, ("0.3", ".", "-"))
+    return {"label": LABELS.get(method, method), "color": color, "marker": marker, "linestyle": dash}
+
+
+def save(figure: plt.Figure, stem: Path) -> list[Path]:
+    """Write ``figure`` as ``stem``.png and ``stem``.pdf (atomically, without a creation date); returns both."""
+    paths = []
+    for suffix, keywords in ((".png", {"dpi": 150}), (".pdf", {"metadata": {"CreationDate": None}})):
+        path = stem.with_suffix(suffix)
+        atomic_write(path, lambda tmp, k=keywords, s=suffix: figure.savefig(tmp, format=s[1:], bbox_inches="tight",
+                                                                           **k))
+        paths.append(path)
+    plt.close(figure)
+    return paths
+
+
+def learning_curves(curves: pd.DataFrame, reference: dict[str, float]) -> plt.Figure:
+    """Fig. 3: per learner, the moving average of training sum_rate, mean over runs with the range over runs as a
+    band; ``reference`` maps labels to eval-mean levels (model-based methods, the bound) drawn as lines.
+
+    curves: rows of curves.parquet for one scenario.
+    """
+    figure, axes = plt.subplots(figsize=(7.0, 4.4))
+    for method in methods_present(curves):
+        average = moving_average(curves[curves["method"] == method])
+        wide = average.pivot(index="episode", columns="run", values="value")
+        kw = style(method)
+        axes.plot(wide.index, wide.mean(axis=1), color=kw["color"], linestyle=kw["linestyle"], label=kw["label"],
+                  marker=kw["marker"], markevery=max(1, len(wide) // 8), markersize=5)
+        axes.fill_between(wide.index, wide.min(axis=1), wide.max(axis=1), color=kw["color"], alpha=0.15,
+                          linewidth=0)
+    for label, (level, kw) in reference.items():
+        axes.axhline(level, label=label, **kw)
+    axes.set_xlabel("training episode")
+    axes.set_ylabel(f"{RATE_LABEL}\n(200-episode moving average; log scale)")
+    axes.set_yscale("log")
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize=8, ncol=2, loc="best")
+    return figure
+
+
+def reference_levels(episodes: pd.DataFrame, bound: float) -> dict[str, tuple[float, dict]]:
+    """The model-based methods' mean eval sum_rate and the oracle's DPC bound, as horizontal-line specs."""
+    levels = {}
+    for method in ("sca-straight", ORACLE):
+        rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
+        if len(rows):
+            kw = style(method)
+            levels[f"{kw['label']} (eval mean)"] = (rows["sum_rate"].mean(),
+                                                    {"color": kw["color"], "linestyle": kw["linestyle"]})
+    if np.isfinite(bound):
+        levels[f"{BOUND_LABEL} (eval mean)"] = (bound, BOUND_STYLE)
+    return levels
+
+
+def trajectories(slots: pd.DataFrame, uav: int, gbs_xy, start, destination) -> plt.Figure:
+    """Fig. 4: UAV ``uav``'s recorded positions under every method on one eval episode, with the GBS, the UAV's
+    start and destination and the target's recorded path (x–y plane, m).
+
+    slots: rows of slots.parquet for one scenario, episode and run (one per method and slot).
+    """
+    figure, axes = plt.subplots(figsize=(6.4, 5.4))
+    target = slots[slots["method"] == slots["method"].iloc[0]].sort_values("slot")
+    axes.plot(target["target_x"], target["target_y"], color="0.6", linestyle=":", linewidth=2.2,
+              label="target path")
+    for method in methods_present(slots):
+        path = slots[slots["method"] == method].sort_values("slot")
+        kw = style(method)
+        axes.plot(path[f"u{uav}_x"], path[f"u{uav}_y"], markevery=max(1, len(path) // 10), markersize=5,
+                  linewidth=1.4, **kw)
+    axes.scatter(*gbs_xy, marker="^", s=140, color="black", label="GBS", zorder=5)
+    axes.scatter(*start, marker="o", s=110, facecolors="white", edgecolors="black", label="start", zorder=5)
+    axes.scatter(*destination, marker="*", s=220, color="black", label="destination", zorder=5)
+    axes.set_xlabel("x [m]")
+    axes.set_ylabel("y [m]")
+    axes.set_aspect("equal", adjustable="datalim")
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize=8, loc="best")
+    return figure
+
+
+def versus(table: pd.DataFrame, field: str, xlabel: str) -> plt.Figure:
+    """Figs. 5 and 6: per method, the IQM of eval sum_rate against ``field`` with its 95 % bootstrap interval,
+    and the DPC bound on the oracle's trajectory.
+
+    table: ``paper_figs.tables.versus_table`` rows.
+    """
+    figure, axes = plt.subplots(figsize=(6.4, 4.4))
+    for label, rows in table.groupby("method", sort=False):
+        method = label.removesuffix(" (oracle)")
+        rows = rows.sort_values(field)
+        low = rows["sum_rate_iqm"] - rows["iqm_ci_low"]
+        high = rows["iqm_ci_high"] - rows["sum_rate_iqm"]
+        axes.errorbar(rows[field], rows["sum_rate_iqm"], yerr=[low.fillna(0), high.fillna(0)], capsize=3,
+                      markersize=6, linewidth=1.4, **style(method))
+    bound = table.drop_duplicates(field).sort_values(field)
+    if bound["dpc_bound_oracle"].notna().any():
+        axes.plot(bound[field], bound["dpc_bound_oracle"], label=BOUND_LABEL, marker="_", markersize=12,
+                  **BOUND_STYLE)
+    axes.set_xticks(sorted(table[field].unique()))
+    axes.set_xlabel(xlabel)
+    axes.set_ylabel(f"{RATE_LABEL}\n(IQM over runs × eval episodes, 95 % interval; log scale)")
+    axes.set_yscale("log")
+    axes.grid(alpha=0.3, which="both")
+    axes.legend(fontsize=8, ncol=2, loc="best")
+    return figure
+

@@ -1,0 +1,197 @@
+"""paper_figs and the notebooks, on smoke results made here (harness §6)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.image
+import nbformat
+import numpy as np
+import pandas as pd
+import pytest
+from nbclient import NotebookClient
+
+from lscbench.scenario import ConfigError, Scenario
+from paper_figs import __main__ as paper_figs_main
+from paper_figs import claims, data, figures, tables
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+SMALL = ["n_antennas=4", "n_uavs=2", "n_slots=20", "uav_speed=20"]
+# The paper's grids shrunk to what a test affords; as in data.PLAN, the base T is left out of the second.
+SMOKE_PLAN = (data.Comparison("vs-n_uavs", "n_uavs", (2, 3)), data.Comparison("vs-n_slots", "n_slots", (24,)))
+FIGURES = ["fig3_learning_curves", "fig4_trajectories", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots"]
+TABLES = ["table2_sensing_snr", "table3_constraints_vs_n_uavs", "table4_constraints_vs_n_slots", "convergence",
+          "summary_base_scenario", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots", "claims"]
+
+
+def small_scenario() -> Scenario:
+    return Scenario.preset("default").with_overrides(SMALL)
+
+
+def figure_args(root: Path, out: Path, *extra: str) -> list[str]:
+    sets = [item for text in SMALL for item in ("--set", text)]
+    return ["--profile", "smoke", "--root", str(root), "--out", str(out), *sets, *extra]
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """``paper_figs --run`` at smoke on the small scenario: results in ``root``, outputs in ``out``."""
+    base = tmp_path_factory.mktemp("paper_figs")
+    root, out = base / "results", base / "out"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(data, "PLAN", SMOKE_PLAN)
+        code = paper_figs_main.main(figure_args(root, out, "--run", "--episodes", "2", "--jobs", "2"))
+    assert code == 0
+    return root, out
+
+
+def test_every_figure_and_table_is_written_and_valid(built):
+    _, out = built
+    for name in FIGURES:
+        image = matplotlib.image.imread(out / f"{name}.png")
+        assert image.ndim == 3 and min(image.shape[:2]) > 100, name
+        assert np.ptp(image[..., :3]) > 0, f"{name}.png is blank"
+        pdf = (out / f"{name}.pdf").read_bytes()
+        assert pdf.startswith(b"%PDF") and pdf.rstrip().endswith(b"%%EOF"), name
+    for name in TABLES:
+        frame = pd.read_csv(out / f"{name}.csv")
+        assert len(frame) > 0, name
+        assert (out / f"{name}.md").read_text().count("|") > 4, name
+
+
+def test_versus_tables_agree_with_the_episode_rows_and_respect_the_bound(built):
+    root, out = built
+    results = data.load_results([root / c.name for c in SMOKE_PLAN])
+    figure5 = pd.read_csv(out / "fig5_sum_rate_vs_n_uavs.csv")
+    figure6 = pd.read_csv(out / "fig6_sum_rate_vs_n_slots.csv")
+    # Fig. 6's T = 20 point is the base scenario, found in the other comparison's folder.
+    assert set(figure6["n_slots"]) == {20, 24}
+    assert set(figure5["n_uavs"]) == {2, 3}
+    for field, table in (("n_uavs", figure5), ("n_slots", figure6)):
+        rows = data.select(results.episodes, small_scenario(), vary=field)
+        direct = rows.groupby([field, "method"])["sum_rate"].mean()
+        for _, row in table.iterrows():
+            method = row["method"].removesuffix(" (oracle)")
+            assert row["sum_rate_mean"] == pytest.approx(direct[(row[field], method)], rel=1e-9)
+        oracle = table[table["method"] == "sca (oracle)"]
+        assert np.allclose(oracle["of_oracle"], 1.0)
+        # The DPC sum capacity bounds every beamformer on the oracle's trajectory, the oracle's own included.
+        assert np.all(oracle["dpc_bound_oracle"] >= oracle["sum_rate_mean"])
+        assert np.all(table["bf_efficiency"] <= 1.0 + 1e-9)
+
+
+def test_table_ii_and_the_constraint_tables_count_the_episodes(built):
+    root, out = built
+    results = data.load_results([root / c.name for c in SMOKE_PLAN])
+    episodes = data.select(results.episodes, small_scenario())
+    sensing = pd.read_csv(out / "table2_sensing_snr.csv").set_index("method")
+    for method, rows in episodes.groupby("method"):
+        assert sensing.loc[method, "eval_sensing_snr_db"] == pytest.approx(rows["sensing_snr_db"].mean())
+        assert sensing.loc[method, "sensing_ok_%"] == pytest.approx(100 * rows["sensing_ok"].mean())
+    table3 = pd.read_csv(out / "table3_constraints_vs_n_uavs.csv")
+    mission = table3[(table3["constraint"] == "mission") & (table3["n_uavs"] == 2)].set_index("method")
+    for method, rows in episodes.groupby("method"):
+        assert mission.loc[method, "met_%"] == pytest.approx(100 * rows["mission_ok"].mean())
+        assert bool(mission.loc[method, "met"]) == bool(rows["mission_ok"].all())
+
+
+def test_the_trajectory_figure_draws_the_recorded_positions(built, tmp_path, monkeypatch):
+    root, _ = built
+    results = data.load_results([root / "vs-n_uavs"])
+    base = small_scenario()
+    slots = data.select(results.slots, base)
+    # Move one method's recorded path: the figure must follow the record, not recompute a trajectory.
+    moved = slots.copy()
+    shift = moved["method"] == "deeplsc"
+    moved.loc[shift, "u1_x"] += 17.0
+    drawn = []
+    monkeypatch.setattr(figures, "save", lambda figure, stem: drawn.append(figure) or [])
+    args = paper_figs_main.build_parser().parse_args(["--episode", "1", "--uav", "1"])
+    paper_figs_main.trajectory_figure(moved, base, args, tmp_path)
+    lines = {line.get_label(): line for line in drawn[0].axes[0].get_lines()}
+    for method in data.methods_present(moved):
+        recorded = moved[(moved["method"] == method) & (moved["episode"] == 1) & (moved["run"] == 0)]
+        recorded = recorded.sort_values("slot")
+        line = lines[figures.style(method)["label"]]
+        np.testing.assert_array_equal(line.get_xdata(), recorded["u1_x"].to_numpy())
+        np.testing.assert_array_equal(line.get_ydata(), recorded["u1_y"].to_numpy())
+    target = lines["target path"]
+    np.testing.assert_array_equal(target.get_ydata(), recorded["target_y"].to_numpy())
+    # Endpoints come from the seeded episode only when it is the recorded one.
+    wrong = moved.assign(episode_hash="0" * 16)
+    with pytest.raises(ConfigError, match="--scenario"):
+        paper_figs_main.trajectory_figure(wrong, base, args, tmp_path)
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--profile", "huge"], "profile"),
+    (["--uav", "2"], "--uav"),
+    (["--episode", "99"], "--episode"),
+    (["--results", "/nonexistent/folder"], "--results"),
+    (["--set", "n_uavs=0"], "n_uavs"),
+])
+def test_bad_input_is_one_line_naming_the_field(built, tmp_path, capsys, argv, field):
+    root, _ = built
+    out = tmp_path / "out"
+    code = paper_figs_main.main(figure_args(root, out, *argv))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith("error: ") and field in err[0]
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_claim_verdicts_follow_the_measured_differences():
+    rng = np.random.default_rng(0)
+    rows = []
+    for method, level in (("deeplsc", 100.0), ("deeplsc-cne", 111.0), ("deeplsc-cer", 89.5), ("ac2", 20.0)):
+        for run in range(3):
+            for episode in range(12):
+                rows.append({"method": method, "run": run, "episode": episode, "scenario_hash": "s",
+                             "episode_hash": f"e{episode}", "status": "ok",
+                             "sum_rate": level + 10 * episode + rng.normal(0, 0.5)})
+    found = {c.claim: c.verdict for c in claims.relative_claims(pd.DataFrame(rows), "3 runs", claims.Bootstrap())}
+    assert found["CNE +11.14 % over DeepLSC"] == claims.REPRODUCED
+    assert found["DeepLSC +11.68 % over CER"] == claims.REPRODUCED
+    assert found["CER +15.88 % over AC2"] == claims.DIRECTION  # +93 %: the direction, not the size
+    swapped = pd.DataFrame(rows).replace({"method": {"deeplsc": "deeplsc-cne", "deeplsc-cne": "deeplsc"}})
+    again = {c.claim: c.verdict for c in claims.relative_claims(swapped, "3 runs", claims.Bootstrap())}
+    assert again["CNE +11.14 % over DeepLSC"] == claims.NOT_REPRODUCED
+    missing = pd.DataFrame(rows)[lambda f: f["method"] != "ac2"]
+    assert {c.claim: c.verdict for c in claims.relative_claims(missing, "", claims.Bootstrap())}[
+        "CER +15.88 % over AC2"] == claims.UNMEASURED
+
+
+def test_convergence_is_the_episode_after_which_the_average_stays_near_its_end():
+    episodes = np.arange(400)
+    rate = np.where(episodes < 150, 10.0, 20.0)  # a step: the 200-episode average is within 5 % from 150 + 180 − 1
+    curves = pd.DataFrame({"method": "deeplsc", "run": 0, "episode": episodes, "sum_rate": rate})
+    average = tables.moving_average(curves)["value"].to_numpy()
+    np.testing.assert_allclose(average[199], rate[:200].mean())
+    np.testing.assert_allclose(average[10], rate[:11].mean())
+    first_within = int(np.argmax(np.abs(average - 20.0) <= 0.05 * 20.0))
+    assert tables.convergence_table(curves)["converged_episode_mean"].iloc[0] == first_within == 329
+
+
+def test_committed_notebooks_carry_no_outputs():
+    assert [p.name for p in NOTEBOOKS] == ["01_quickstart.ipynb", "02_drl_vs_optimisers.ipynb",
+                                           "03_trajectories.ipynb", "04_sensing_calibration.ipynb",
+                                           "05_learning_curves.ipynb"]
+    for path in NOTEBOOKS:
+        for cell in nbformat.read(path, as_version=4).cells:
+            if cell.cell_type == "code":
+                assert cell.outputs == [] and cell.execution_count is None, path.name
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_runs_top_to_bottom(built, tmp_path, path):
+    root, _ = built
+    notebook = nbformat.read(path, as_version=4)
+    first = notebook.cells[0]
+    assert first.cell_type == "code" and first.source.lstrip("# ").count("RESULTS =") >= 1
+    results = tmp_path / "quickstart" if path.stem == "01_quickstart" else root / "vs-n_uavs"
+    first.source = f"RESULTS = {str(results)!r}\nN_EPISODES = 2\nWINDOW = 5"
+    NotebookClient(notebook, timeout=900, kernel_name="python3",
+                   resources={"metadata": {"path": str(tmp_path)}}).execute()
+    if path.stem == "01_quickstart":
+        assert (results / "summary.md").is_file()
