@@ -12,16 +12,22 @@ from lscbench.signal import sensing_snr
 MODEL_BASED = "random,straight-zf,sca-straight,sca"
 
 
-def run_compare(tmp_path, scenario, episodes, methods=MODEL_BASED):
+# The regression reference's small scenario: the oracle solves it in seconds per episode instead of minutes,
+# which keeps CI within its time; the properties below do not depend on the scenario's size.
+SMALL = ["n_antennas=4", "n_uavs=2", "n_slots=20", "uav_speed=20"]
+
+
+def run_compare(tmp_path, scenario, episodes, methods=MODEL_BASED, overrides=()):
     out = tmp_path / scenario
-    code = compare.main(["--methods", methods, "--scenario", scenario, "--profile", "smoke",
+    sets = [item for text in overrides for item in ("--set", text)]
+    code = compare.main(["--methods", methods, "--scenario", scenario, *sets, "--profile", "smoke",
                          "--episodes", str(episodes), "--jobs", "2", "--out", str(out)])
     return code, pd.read_parquet(out / "episodes.parquet"), pd.read_parquet(out / "slots.parquet"), out
 
 
 @pytest.fixture(scope="module")
 def default_run(tmp_path_factory):
-    return run_compare(tmp_path_factory.mktemp("default"), "default", 2)
+    return run_compare(tmp_path_factory.mktemp("default"), "default", 3, overrides=SMALL)
 
 
 def test_sca_oracle_meets_every_constraint_and_beats_sca_straight(default_run):
@@ -42,8 +48,8 @@ def test_sca_oracle_meets_every_constraint_and_beats_sca_straight(default_run):
 def test_every_method_stays_below_the_dpc_bound(default_run):
     _, episodes, slots, _ = default_run
     assert (episodes["bf_efficiency"] <= 1 + 1e-6).all() and (episodes["bf_efficiency"] > 0).all()
-    rows = slots[slots["slot"] < 40]
-    assert (rows["rate"] <= rows["bound"] * (1 + 1e-6)).all()
+    assert len(slots) == len(episodes) * 20
+    assert (slots["rate"] <= slots["bound"] * (1 + 1e-6)).all()
 
 
 def test_paper_preset_runs_everything_and_reports_sensing_unmet(tmp_path):
