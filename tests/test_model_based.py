@@ -48,8 +48,9 @@ def test_sca_oracle_meets_every_constraint_and_beats_sca_straight(default_run):
 def test_every_method_stays_below_the_dpc_bound(default_run):
     _, episodes, slots, _ = default_run
     assert (episodes["bf_efficiency"] <= 1 + 1e-6).all() and (episodes["bf_efficiency"] > 0).all()
-    assert len(slots) == len(episodes) * 20
-    assert (slots["rate"] <= slots["bound"] * (1 + 1e-6)).all()
+    rows = slots[slots["slot"] < 20]  # the last row of an episode holds the final positions u(T), no rate
+    assert len(rows) == len(episodes) * 20
+    assert (rows["rate"] <= rows["bound"] * (1 + 1e-6)).all()
 
 
 def test_paper_preset_runs_everything_and_reports_sensing_unmet(tmp_path):

@@ -195,3 +195,10 @@ def test_notebook_runs_top_to_bottom(built, tmp_path, path):
                    resources={"metadata": {"path": str(tmp_path)}}).execute()
     if path.stem == "01_quickstart":
         assert (results / "summary.md").is_file()
+
+
+def test_usage_errors_are_one_line(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        paper_figs_main.main(["--jobs", "two"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_.value.code == 2 and len(err) == 1 and err[0].startswith("error: argument --jobs")
