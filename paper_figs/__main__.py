@@ -22,6 +22,9 @@ FIELD_LABELS = {"n_uavs": "number of UAVs M", "n_slots": "time slots per flight 
 FIGURE_NAMES = {"n_uavs": ("fig5_sum_rate_vs_n_uavs", "table3_constraints_vs_n_uavs", "Table III"),
                 "n_slots": ("fig6_sum_rate_vs_n_slots", "table4_constraints_vs_n_slots", "Table IV")}
 PAPER_TABLES = {"n_uavs": claims.PAPER_TABLE_III, "n_slots": claims.PAPER_TABLE_IV}
+OUTPUTS = ("fig3_learning_curves", "fig4_trajectories", "convergence", "table2_sensing_snr", "summary_base_scenario",
+           *(name for names in FIGURE_NAMES.values() for name in names[:2]), "claims")
+SUFFIXES = (".png", ".pdf", ".csv", ".md")
 
 
 def build_parser() -> compare.OneLineParser:
@@ -65,8 +68,11 @@ def main(argv: list[str] | None = None) -> int:
         if len(recorded) and args.episode not in set(recorded):
             raise ConfigError(f"--episode: the results hold eval episodes {recorded.min()} … {recorded.max()} "
                               f"of the base scenario, got {args.episode}")
-        out = Path(args.out or Path(__file__).parent / "out" / args.profile)
+        out = Path(args.out or Path("paper_figs") / "out" / args.profile)  # beside results/, from the repo root
         out.mkdir(parents=True, exist_ok=True)
+        for stem in OUTPUTS:  # a figure these results cannot make must not survive from an earlier build
+            for suffix in SUFFIXES:
+                (out / stem).with_suffix(suffix).unlink(missing_ok=True)
         written, skipped = build_outputs(results, base, args, out, runs_text(directories))
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -140,14 +146,14 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
     for field in ("n_uavs", "n_slots"):
         figure_name, table_name, paper_name = FIGURE_NAMES[field]
         rows = data.select(results.episodes, base, vary=field)
-        if rows[field].nunique() < 2:
-            skipped.append(f"{figure_name}, {table_name}: results hold {rows[field].nunique()} value(s) of {field}")
-            continue
-        versus = tables.versus_table(rows, data.select(results.slots, base, vary=field), field, boot)
-        written += figures.save(figures.versus(versus, field, FIELD_LABELS[field]), out / figure_name)
-        written += write_table(versus, out / f"{figure_name}")
         constraints = tables.constraint_table(rows, field)
-        written += write_table(constraints, out / table_name, tables.constraint_markdown(constraints, field))
+        if rows[field].nunique() >= 2:
+            versus = tables.versus_table(rows, data.select(results.slots, base, vary=field), field, boot)
+            written += figures.save(figures.versus(versus, field, FIELD_LABELS[field]), out / figure_name)
+            written += write_table(versus, out / f"{figure_name}")
+            written += write_table(constraints, out / table_name, tables.constraint_markdown(constraints, field))
+        else:  # the claims below still say which of them these results cannot judge
+            skipped.append(f"{figure_name}, {table_name}: results hold {rows[field].nunique()} value(s) of {field}")
         found += claims.grid_claims(constraints, field, PAPER_TABLES[field], paper_name, runs)
         found += claims.gap_claims(rows, field, runs, boot)
         found += claims.monotone_claims(rows, field, runs)

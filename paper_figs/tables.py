@@ -108,7 +108,7 @@ def constraint_table(episodes: pd.DataFrame, field: str) -> pd.DataFrame:
                 share = 100.0 * cell[column].mean()
                 rows.append({"constraint": constraint, "method": method, field: value, "met_%": share,
                              "met": bool(share == 100.0)})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=["constraint", "method", field, "met_%", "met"])
 
 
 def constraint_markdown(table: pd.DataFrame, field: str) -> str:

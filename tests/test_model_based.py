@@ -54,7 +54,7 @@ def test_every_method_stays_below_the_dpc_bound(default_run):
 
 
 def test_paper_preset_runs_everything_and_reports_sensing_unmet(tmp_path):
-    code, episodes, _, _ = run_compare(tmp_path, "paper", 1)
+    code, episodes, _, _ = run_compare(tmp_path, "paper", 1, overrides=SMALL)
     assert code == 0
     assert set(episodes["status"]) == {"ok"} and set(episodes["method"]) == set(MODEL_BASED.split(","))
     assert not episodes["sensing_ok"].any() and not episodes["feasible"].any()

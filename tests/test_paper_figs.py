@@ -17,9 +17,10 @@ from paper_figs import claims, data, figures, tables
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
-SMALL = ["n_antennas=4", "n_uavs=2", "n_slots=20", "uav_speed=20"]
+# Short flights with faster UAVs (the boxes stay reachable), so the oracle's smoke runs take seconds.
+SMALL = ["n_antennas=4", "n_uavs=2", "n_slots=12", "uav_speed=30"]
 # The paper's grids shrunk to what a test affords; as in data.PLAN, the base T is left out of the second.
-SMOKE_PLAN = (data.Comparison("vs-n_uavs", "n_uavs", (2, 3)), data.Comparison("vs-n_slots", "n_slots", (24,)))
+SMOKE_PLAN = (data.Comparison("vs-n_uavs", "n_uavs", (2, 3)), data.Comparison("vs-n_slots", "n_slots", (16,)))
 FIGURES = ["fig3_learning_curves", "fig4_trajectories", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots"]
 TABLES = ["table2_sensing_snr", "table3_constraints_vs_n_uavs", "table4_constraints_vs_n_slots", "convergence",
           "summary_base_scenario", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots", "claims"]
@@ -65,8 +66,8 @@ def test_versus_tables_agree_with_the_episode_rows_and_respect_the_bound(built):
     results = data.load_results([root / c.name for c in SMOKE_PLAN])
     figure5 = pd.read_csv(out / "fig5_sum_rate_vs_n_uavs.csv")
     figure6 = pd.read_csv(out / "fig6_sum_rate_vs_n_slots.csv")
-    # Fig. 6's T = 20 point is the base scenario, found in the other comparison's folder.
-    assert set(figure6["n_slots"]) == {20, 24}
+    # Fig. 6's T = 12 point is the base scenario, found in the other comparison's folder.
+    assert set(figure6["n_slots"]) == {12, 16}
     assert set(figure5["n_uavs"]) == {2, 3}
     for field, table in (("n_uavs", figure5), ("n_slots", figure6)):
         rows = data.select(results.episodes, small_scenario(), vary=field)
@@ -202,3 +203,16 @@ def test_usage_errors_are_one_line(capsys):
         paper_figs_main.main(["--jobs", "two"])
     err = capsys.readouterr().err.strip().splitlines()
     assert exit_.value.code == 2 and len(err) == 1 and err[0].startswith("error: argument --jobs")
+
+
+def test_a_rebuild_from_fewer_results_drops_what_they_cannot_support(built, tmp_path):
+    root, _ = built
+    out = tmp_path / "out"
+    assert paper_figs_main.main(figure_args(root, out)) == 0
+    assert (out / "fig6_sum_rate_vs_n_slots.png").is_file()
+    assert paper_figs_main.main(figure_args(root, out, "--results", str(root / "vs-n_uavs"))) == 0
+    assert not (out / "fig6_sum_rate_vs_n_slots.png").exists()
+    assert not (out / "table4_constraints_vs_n_slots.csv").exists()
+    found = pd.read_csv(out / "claims.csv")
+    table4 = found[found["claim"].str.startswith("Table IV")]
+    assert len(table4) == 5 and set(table4["verdict"]) == {claims.UNMEASURED}
