@@ -122,7 +122,7 @@ def constraint_markdown(table: pd.DataFrame, field: str) -> str:
                   "| method | " + " | ".join(f"{field}={v}" for v in wide.columns) + " |",
                   "|---|" + "---|" * len(wide.columns)]
         for method, row in wide.iterrows():
-            cells = ["" if np.isnan(v) else f"{'✓' if v == 100.0 else '×'} {v:.0f} %" for v in row]
+            cells = ["not run" if np.isnan(v) else f"{'✓' if v == 100.0 else '×'} {v:.0f} %" for v in row]
             lines.append(f"| {method} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
