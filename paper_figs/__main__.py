@@ -64,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         if not directories:
             raise ConfigError(f"--results: no results under {root}; run with --run, or name folders with --results")
         results = data.load_results(directories)
+        runs = runs_text(directories, args.profile)
         recorded = data.select(results.slots, base)["episode"]
         if len(recorded) and args.episode not in set(recorded):
             raise ConfigError(f"--episode: the results hold eval episodes {recorded.min()} … {recorded.max()} "
@@ -73,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         for stem in OUTPUTS:  # a figure these results cannot make must not survive from an earlier build
             for suffix in SUFFIXES:
                 (out / stem).with_suffix(suffix).unlink(missing_ok=True)
-        written, skipped = build_outputs(results, base, args, out, runs_text(directories))
+        written, skipped = build_outputs(results, base, args, out, runs)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -100,13 +101,20 @@ def run_comparisons(args, root: Path) -> int:
     return status
 
 
-def runs_text(directories: list[Path]) -> str:
-    """'profile P, R runs' from the folders' meta.json, for the claims table."""
+def runs_text(directories: list[Path], profile_name: str) -> str:
+    """'profile P, runs R' from the folders' meta.json, for the claims table.
+
+    Rows are told apart by scenario, method, run and episode, not by training budget, so folders made with
+    another profile than ``profile_name`` would mix silently; they are refused.
+    """
     profiles = set()
     for directory in directories:
         meta = Path(directory) / "meta.json"
         if meta.is_file():
             profile = json.loads(meta.read_text())["profile"]
+            if profile["name"] != profile_name:
+                raise ConfigError(f"--profile: {directory} was made with profile {profile['name']}, "
+                                  f"not {profile_name}")
             profiles.add(f"profile {profile['name']}, runs {profile['runs']}")
     return "; ".join(sorted(profiles)) or "profile unknown"
 
@@ -127,6 +135,9 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
     curves = data.select(results.curves, base) if len(results.curves) else results.curves
     if len(episodes) == 0:
         skipped.append(f"Fig. 3, Table II, Fig. 4: no results for the base scenario {base.content_hash()}")
+        found += [claims.convergence_claim(pd.DataFrame(), runs), *claims.sensing_claims(
+            tables.sensing_table(episodes, curves, base.snr_min), base.snr_min, runs),
+            *claims.relative_claims(episodes, runs, boot)]
     else:
         bound = float(tables.oracle_bound(slots).get(base.content_hash(), float("nan")))
         if len(curves):
@@ -137,10 +148,14 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
             found.append(claims.convergence_claim(convergence, runs))
         else:
             skipped.append("Fig. 3: no training curves for the base scenario")
+            found.append(claims.convergence_claim(pd.DataFrame(), runs))
         sensing = tables.sensing_table(episodes, curves, base.snr_min)
         written += write_table(sensing, out / "table2_sensing_snr")
         found += claims.sensing_claims(sensing, base.snr_min, runs)
-        written += trajectory_figure(slots, base, args, out)
+        if len(slots[(slots["episode"] == args.episode) & (slots["run"] == 0)]):
+            written += trajectory_figure(slots, base, args, out)
+        else:
+            skipped.append(f"Fig. 4: no recorded positions of run 0 on eval episode {args.episode}")
         written += write_table(tables.versus_table(episodes, slots, None, boot), out / "summary_base_scenario")
         found += claims.relative_claims(episodes, runs, boot)
     for field in ("n_uavs", "n_slots"):

@@ -25,11 +25,11 @@ REPRODUCED, DIRECTION, NOT_REPRODUCED, UNMEASURED = "reproduced", "direction onl
 
 # The paper's §V numbers (Table II in dB; rate claims relative, or absolute in bps/Hz).
 PAPER_SENSING_DB = {"deeplsc": 1.12, "deeplsc-cne": 1.24, "deeplsc-cer": 1.03, "deeplsc-w": 1.12, "ac2": 0.86}
-PAPER_RELATIVE = (  # (better, worse, paper's gain of better over worse, the paper's wording)
-    ("deeplsc-cne", "deeplsc", 0.1114, "CNE +11.14 % over DeepLSC"),
-    ("deeplsc", "ac2", 1 / (1 - 0.2273) - 1, "AC2 −22.73 % against DeepLSC (at least)"),
-    ("deeplsc-cer", "ac2", 0.1588, "CER +15.88 % over AC2"),
-    ("deeplsc", "deeplsc-cer", 0.1168, "DeepLSC +11.68 % over CER"),
+PAPER_RELATIVE = (  # (better, worse, paper's gain of better over worse, a lower bound only?, the paper's wording)
+    ("deeplsc-cne", "deeplsc", 0.1114, False, "CNE +11.14 % over DeepLSC"),
+    ("deeplsc", "ac2", 1 / (1 - 0.2273) - 1, True, "AC2 −22.73 % against DeepLSC (at least)"),
+    ("deeplsc-cer", "ac2", 0.1588, False, "CER +15.88 % over AC2"),
+    ("deeplsc", "deeplsc-cer", 0.1168, False, "DeepLSC +11.68 % over CER"),
 )
 PAPER_W_EXTRA_EPISODES = 1.306
 """DeepLSC-w needs 130.6 % more episodes to converge than DeepLSC, -CNE and -CER."""
@@ -82,15 +82,15 @@ def clearly(episodes: pd.DataFrame, better: str, worse: str, boot: Bootstrap) ->
 def relative_claims(episodes: pd.DataFrame, runs: str, boot: Bootstrap) -> list[Claim]:
     """The four relative sum-rate claims of §V-B on the base scenario's eval episodes."""
     claims = []
-    for better, worse, paper, wording in PAPER_RELATIVE:
+    for better, worse, paper, at_least, wording in PAPER_RELATIVE:
         a, b = mean_rate(episodes, better), mean_rate(episodes, worse)
         if not (np.isfinite(a) and np.isfinite(b)):
             claims.append(Claim(wording, f"{paper:+.2%}", "—", UNMEASURED))
             continue
         gain = a / b - 1
         direction, text = clearly(episodes, better, worse, boot)
-        if direction > 0:
-            verdict = REPRODUCED if 0.5 <= gain / paper <= 2 else DIRECTION
+        if direction > 0 and gain > 0:  # the runs' ordering and the means must both agree with the paper
+            verdict = REPRODUCED if 0.5 <= gain / paper and (at_least or gain / paper <= 2) else DIRECTION
         else:
             verdict = NOT_REPRODUCED
         claims.append(Claim(wording, f"{better} over {worse}: {paper:+.2%}",
@@ -106,7 +106,10 @@ def convergence_claim(convergence: pd.DataFrame, runs: str) -> Claim:
     if "deeplsc-w" not in by or not others:
         return Claim(wording, f"{PAPER_W_EXTRA_EPISODES:+.1%}", "—", UNMEASURED)
     reference = float(by[others].mean())
-    extra = by["deeplsc-w"] / reference - 1 if reference > 0 else float("inf")
+    if reference > 0:
+        extra = by["deeplsc-w"] / reference - 1
+    else:
+        extra = 0.0 if by["deeplsc-w"] == 0 else float("inf")
     if extra > 0:
         verdict = REPRODUCED if 0.5 <= extra / PAPER_W_EXTRA_EPISODES <= 2 else DIRECTION
     else:
@@ -127,6 +130,9 @@ def sensing_claims(sensing: pd.DataFrame, snr_min_db: float, runs: str) -> list[
             continue
         ours = by.loc[method, "eval_sensing_snr_db"]
         train = by.loc[method, "train_last_window_snr_db"]
+        if not np.isfinite(ours):  # every eval episode of the method failed
+            claims.append(Claim(wording, f"{paper:.2f} dB", "—", UNMEASURED))
+            continue
         agrees = (ours >= snr_min_db) == (paper >= snr_min_db) and abs(ours - paper) <= 0.5
         claims.append(Claim(wording, f"{paper:.2f} dB (Γ_min {snr_min_db:g} dB)",
                             f"{ours:.2f} dB eval; {train:.2f} dB over the last ≤ 200 training episodes ({runs})",
@@ -180,8 +186,11 @@ def gap_claims(episodes: pd.DataFrame, field: str, runs: str, boot: Bootstrap) -
             if np.isfinite(a) and np.isfinite(b):
                 measured[value] = (a - b, clearly(rows, better, worse, boot)[0])
         if len(measured) < len(paper):
+            # A measured end where the worse scheme is clearly ahead already contradicts the paper's gap.
+            wrong_way = any(direction < 0 for _, direction in measured.values())
             claims.append(Claim(wording, paper_text, "; ".join(f"{g:.2f} at {field}={k}" for k, (g, _) in
-                                                               measured.items()) or "—", UNMEASURED))
+                                                               measured.items()) or "—",
+                                NOT_REPRODUCED if wrong_way else UNMEASURED))
             continue
         (low_value, (low_gap, low_dir)), (high_value, (high_gap, high_dir)) = sorted(measured.items())
         holds = low_dir > 0 and high_dir > 0 and high_gap > low_gap
@@ -217,11 +226,12 @@ def monotone_claims(episodes: pd.DataFrame, field: str, runs: str) -> list[Claim
         wording = f"{method}: sum-rate rises with {field}"
         text = ", ".join("—" if np.isnan(v) else f"{v:.1f}" for v in means) + f" at {field} = " + \
             ", ".join(map(str, GRIDS[field]))
-        if means.isna().any():
-            claims.append(Claim(wording, "rises", text, UNMEASURED))
-            continue
-        claims.append(Claim(wording, "rises", f"{text} ({runs})",
-                            REPRODUCED if bool(np.all(np.diff(means.to_numpy()) > 0)) else NOT_REPRODUCED))
+        measured = means.dropna().to_numpy()  # in grid order: a fall between measured points breaks the claim
+        if measured.size >= 2 and bool(np.any(np.diff(measured) <= 0)):
+            verdict = NOT_REPRODUCED
+        else:
+            verdict = UNMEASURED if means.isna().any() else REPRODUCED
+        claims.append(Claim(wording, "rises", f"{text} ({runs})" if measured.size else text, verdict))
     return claims
 
 

@@ -122,18 +122,20 @@ def versus(table: pd.DataFrame, field: str, xlabel: str) -> plt.Figure:
     table: ``paper_figs.tables.versus_table`` rows.
     """
     figure, axes = plt.subplots(figsize=(6.4, 4.4))
+    values = sorted(table[field].unique())
     for label, rows in table.groupby("method", sort=False):
         method = label.removesuffix(" (oracle)")
-        rows = rows.sort_values(field)
-        low = rows["sum_rate_iqm"] - rows["iqm_ci_low"]
-        high = rows["iqm_ci_high"] - rows["sum_rate_iqm"]
-        axes.errorbar(rows[field], rows["sum_rate_iqm"], yerr=[low.fillna(0), high.fillna(0)], capsize=3,
-                      markersize=6, linewidth=1.4, **style(method))
+        rows = rows.set_index(field).reindex(values)  # a value the method lacks breaks its line (NaN)
+        # A percentile interval need not contain the IQM itself; matplotlib refuses negative error bars.
+        low = (rows["sum_rate_iqm"] - rows["iqm_ci_low"]).clip(lower=0).fillna(0)
+        high = (rows["iqm_ci_high"] - rows["sum_rate_iqm"]).clip(lower=0).fillna(0)
+        axes.errorbar(values, rows["sum_rate_iqm"], yerr=[low, high], capsize=3, markersize=6, linewidth=1.4,
+                      **style(method))
     bound = table.drop_duplicates(field).sort_values(field)
     if bound["dpc_bound_oracle"].notna().any():
         axes.plot(bound[field], bound["dpc_bound_oracle"], label=BOUND_LABEL, marker="_", markersize=12,
                   **BOUND_STYLE)
-    axes.set_xticks(sorted(table[field].unique()))
+    axes.set_xticks(values)
     axes.set_xlabel(xlabel)
     axes.set_ylabel(f"{RATE_LABEL}\n(IQM over runs × eval episodes, 95 % interval; log scale)")
     axes.set_yscale("log")

@@ -33,7 +33,7 @@ def moving_average(curves: pd.DataFrame, column: str = "sum_rate") -> pd.DataFra
 def oracle_bound(slots: pd.DataFrame) -> pd.Series:
     """Per scenario_hash, the mean over eval episodes (and runs) of the DPC sum-capacity bound summed over the
     slots of the oracle's trajectory, bps/Hz; the ceiling that no beamformer on that trajectory passes."""
-    oracle = slots[slots["method"] == ORACLE]
+    oracle = slots[(slots["method"] == ORACLE) & slots["bound"].notna()]  # the final-position rows hold no bound
     per_episode = oracle.groupby(["scenario_hash", "run", "episode"])["bound"].sum()
     return per_episode.groupby("scenario_hash").mean()
 
@@ -76,7 +76,8 @@ def sensing_table(episodes: pd.DataFrame, curves: pd.DataFrame, snr_min_db: floa
             "eval_mean_meets": bool(group["sensing_snr_db"].mean() >= snr_min_db),
             "sensing_ok_%": 100.0 * group["sensing_ok"].mean(),
         })
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=["method", "runs", "eval_sensing_snr_db", "train_last_window_snr_db",
+                                       "snr_min_db", "eval_mean_meets", "sensing_ok_%"])
 
 
 def convergence_table(curves: pd.DataFrame) -> pd.DataFrame:

@@ -86,6 +86,7 @@ def test_table_ii_and_the_constraint_tables_count_the_episodes(built):
     root, out = built
     results = data.load_results([root / c.name for c in SMOKE_PLAN])
     episodes = data.select(results.episodes, small_scenario())
+    episodes = episodes[episodes["status"] == "ok"]
     sensing = pd.read_csv(out / "table2_sensing_snr.csv").set_index("method")
     for method, rows in episodes.groupby("method"):
         assert sensing.loc[method, "eval_sensing_snr_db"] == pytest.approx(rows["sensing_snr_db"].mean())
@@ -131,6 +132,7 @@ def test_the_trajectory_figure_draws_the_recorded_positions(built, tmp_path, mon
     (["--episode", "99"], "--episode"),
     (["--results", "/nonexistent/folder"], "--results"),
     (["--set", "n_uavs=0"], "n_uavs"),
+    (["--profile", "quick"], "--profile"),  # the fixture's results are smoke results
 ])
 def test_bad_input_is_one_line_naming_the_field(built, tmp_path, capsys, argv, field):
     root, _ = built
@@ -216,3 +218,23 @@ def test_a_rebuild_from_fewer_results_drops_what_they_cannot_support(built, tmp_
     found = pd.read_csv(out / "claims.csv")
     table4 = found[found["claim"].str.startswith("Table IV")]
     assert len(table4) == 5 and set(table4["verdict"]) == {claims.UNMEASURED}
+
+
+def test_pattern_claims_fail_on_a_measured_counterexample_before_the_grid_is_complete():
+    rows = []
+    for n_uavs, (a, b) in {2: (10.0, 30.0), 3: (12.0, 20.0), 4: (14.0, 10.0)}.items():  # no M = 5
+        for method, level in (("deeplsc", a), ("deeplsc-cer", b)):
+            for run in range(2):
+                for episode in range(8):
+                    rows.append({"method": method, "run": run, "episode": episode, "n_uavs": n_uavs,
+                                 "scenario_hash": f"m{n_uavs}", "episode_hash": f"m{n_uavs}e{episode}",
+                                 "status": "ok", "sum_rate": level + episode + 0.1 * run})
+    frame = pd.DataFrame(rows)
+    rising = {c.claim: c.verdict for c in claims.monotone_claims(frame, "n_uavs", "2 runs")}
+    assert rising["deeplsc: sum-rate rises with n_uavs"] == claims.UNMEASURED  # rises so far; M = 5 missing
+    assert rising["deeplsc-cer: sum-rate rises with n_uavs"] == claims.NOT_REPRODUCED  # already falls
+    gap = claims.gap_claims(frame, "n_uavs", "2 runs", claims.Bootstrap())
+    assert [c.verdict for c in gap] == [claims.NOT_REPRODUCED]  # CER clearly ahead at M = 2
+    ahead = frame.replace({"method": {"deeplsc": "deeplsc-cer", "deeplsc-cer": "deeplsc"}})
+    ahead = ahead[ahead["n_uavs"] == 2]
+    assert [c.verdict for c in claims.gap_claims(ahead, "n_uavs", "", claims.Bootstrap())] == [claims.UNMEASURED]
