@@ -15,6 +15,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -109,6 +110,7 @@ def package_versions() -> dict[str, str | None]:
     return versions
 
 
+@lru_cache(maxsize=1)  # asked once per stored unit; the source tree does not change during a run
 def git_commit() -> str | None:
     """The commit of the source tree the package runs from, if it is a git checkout."""
     try:

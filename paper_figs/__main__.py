@@ -10,7 +10,6 @@ from pathlib import Path
 import pandas as pd
 
 from lscbench import compare
-from lscbench.episodes import make_episodes
 from lscbench.files import write_text
 from lscbench.profiles import PROFILES, get_profile
 from lscbench.results import write_csv
@@ -180,17 +179,10 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
 
 
 def trajectory_figure(slots: pd.DataFrame, base: Scenario, args, out: Path) -> list[Path]:
-    """Fig. 4 from the recorded positions of run 0 of every method on eval episode ``--episode``.
-
-    The start and destination come from the seeded episode (system-model §8), checked against the recorded
-    episode hash, so the figure cannot pair a trajectory with another episode's endpoints.
-    """
+    """Fig. 4 from the recorded positions of run 0 of every method on eval episode ``--episode``; the start and
+    destination come from the seeded episode (``data.recorded_episode``)."""
     chosen = slots[(slots["episode"] == args.episode) & (slots["run"] == 0)]
-    seed = int(chosen["seed"].iloc[0])
-    episode = make_episodes(base, 1, seed=seed, first=args.episode)
-    if episode.hash(0) != chosen["episode_hash"].iloc[0]:
-        raise ConfigError(f"--scenario: eval episode {args.episode} of the base scenario does not match the "
-                          f"recorded one (hash {chosen['episode_hash'].iloc[0]})")
+    episode = data.recorded_episode(base, chosen)
     figure = figures.trajectories(chosen, args.uav, base.gbs_xy, episode.uav_start[0, args.uav],
                                   episode.uav_end[0, args.uav])
     return figures.save(figure, out / "fig4_trajectories")

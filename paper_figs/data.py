@@ -8,11 +8,13 @@ of Fig. 6 is therefore the M = 4 point of Fig. 5, computed once.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
 
+from lscbench.episodes import Episodes, make_episodes
 from lscbench.results import TABLES
 from lscbench.scenario import ConfigError, Scenario, parse_assignment
 
@@ -100,3 +102,21 @@ def methods_present(frame: pd.DataFrame) -> list[str]:
     known = [*LEARNERS, *MODEL_BASED]
     found = list(dict.fromkeys(frame["method"]))
     return [m for m in known if m in found] + [m for m in found if m not in known]
+
+
+def recorded_episode(scenario: Scenario, rows: pd.DataFrame) -> Episodes:
+    """The seeded eval episode (system-model §8) that ``rows`` (slots of one scenario and episode) recorded,
+    with its start and destination; a ConfigError if its hash differs from the recorded one, so that a
+    trajectory is never paired with another episode's endpoints."""
+    episode = make_episodes(scenario, 1, seed=int(rows["seed"].iloc[0]), first=int(rows["episode"].iloc[0]))
+    if episode.hash(0) != rows["episode_hash"].iloc[0]:
+        raise ConfigError(f"--scenario: eval episode {rows['episode'].iloc[0]} of the base scenario does not match "
+                          f"the recorded one (hash {rows['episode_hash'].iloc[0]})")
+    return episode
+
+
+def recorded_scenarios(directory: Path) -> dict[str, Scenario]:
+    """The scenarios of a ``compare --out`` folder, from its meta.json, by scenario_hash."""
+    meta = json.loads((Path(directory) / "meta.json").read_text())
+    return {s["scenario_hash"]: Scenario.from_mapping({k: v for k, v in s.items() if k != "scenario_hash"})
+            for s in meta["scenarios"]}

@@ -19,14 +19,14 @@ CONVERGED_WITHIN = 0.05
 its final value."""
 
 
-def moving_average(curves: pd.DataFrame, column: str = "sum_rate") -> pd.DataFrame:
-    """Per method and run, the trailing ``MOVING_WINDOW``-episode mean of ``column`` (shorter at the start).
+def moving_average(curves: pd.DataFrame, column: str = "sum_rate", window: int = MOVING_WINDOW) -> pd.DataFrame:
+    """Per method and run, the trailing ``window``-episode mean of ``column`` (shorter at the start).
 
     Returns columns method, run, episode, value, in episode order.
     """
     ordered = curves.sort_values(["method", "run", "episode"])
     value = ordered.groupby(["method", "run"], sort=False)[column].transform(
-        lambda s: s.rolling(MOVING_WINDOW, min_periods=1).mean())
+        lambda s: s.rolling(window, min_periods=1).mean())
     return ordered[["method", "run", "episode"]].assign(value=value.to_numpy())
 
 
