@@ -1,7 +1,7 @@
 """``python -m lscbench.calibrate``: is the sensing requirement free, binding or infeasible? (system-model §9.1)
 
 Over K eval episodes with straight flights it reports the distribution of
-- the average sensing SNR that rate-only beams leak onto the target (per-slot SCA with λ = 0),
+- the average sensing SNR that rate-only beams leak onto the target (the fast per-slot engine with λ = 0),
 - the largest average SNR any beam can reach (all power on the target, closed form),
 - the rate-only sum-rate,
 and classifies each episode: ``free`` (rate-only beams already meet Γ_min), ``binding`` (they miss it but the
@@ -20,7 +20,7 @@ from tqdm import tqdm
 from lscbench.episodes import make_episodes, straight_flight_channels
 from lscbench.scenario import ConfigError, Scenario, linear_to_db
 from lscbench.signal import max_sensing_snr
-from solvers.sca import beamform_episode
+from solvers.lambda_fit import beamform
 
 
 def calibrate(scenario: Scenario, n_episodes: int, seed: int = 0, progress: bool = True) -> dict:
@@ -30,8 +30,8 @@ def calibrate(scenario: Scenario, n_episodes: int, seed: int = 0, progress: bool
     Hc, hs = straight_flight_channels(s, episodes)
     leak, rate = [], []
     for i in tqdm(range(n_episodes), desc="episodes", disable=not progress, file=sys.stderr):
-        beams = beamform_episode(Hc[i], hs[i], s, lam=0.0)
-        leak.append(beams.avg_snr)
+        beams = beamform(Hc[i : i + 1], hs[i : i + 1], s, lam=0.0)
+        leak.append(beams.avg_snr[0])
         rate.append(float(np.sum(beams.rate)))
     leak = np.array(leak)
     best = np.mean(max_sensing_snr(hs, s.p_max_w, s.noise_gbs_w, s.sensing_gain_lin), axis=-1)

@@ -17,13 +17,14 @@ class Profile:
     runs: int
     """Runs (training seeds) per learning method."""
     fit_episodes: int
-    """Train-split episodes on which the SCA-based methods fit λ; each costs a λ search of per-slot SCA."""
+    """Train-split episodes on which the SCA-based methods fit λ (a λ search of the fast engine each)."""
 
 
 PROFILES = {
     "smoke": Profile("smoke", training_episodes=20, runs=1, fit_episodes=2),
-    "quick": Profile("quick", training_episodes=300, runs=2, fit_episodes=8),
-    "paper": Profile("paper", training_episodes=5000, runs=20, fit_episodes=40),
+    # methods.md §3: at least 40 fit episodes in quick and paper, so that 95 % is a quantile, not a maximum.
+    "quick": Profile("quick", training_episodes=300, runs=2, fit_episodes=40),
+    "paper": Profile("paper", training_episodes=5000, runs=20, fit_episodes=100),
 }
 
 

@@ -11,6 +11,8 @@ compiled once per (N, M); the complex determinant is half the log-det of its rea
 
 from __future__ import annotations
 
+import warnings
+
 import cvxpy as cp
 import numpy as np
 
@@ -45,7 +47,9 @@ def dpc_sum_capacity(Hc: np.ndarray, scenario: Scenario) -> float:
         h = Hc[:, k]
         compiled.G[k].value = real_form(scale * np.outer(np.conj(h), h))
     try:
-        compiled.problem.solve(solver=cp.CLARABEL, warm_start=False)  # see solvers.sca: no in-place updates
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "inaccurate" is in the status, accepted below
+            compiled.problem.solve(solver=cp.CLARABEL, warm_start=False)  # see solvers.sca: no in-place updates
     except cp.error.SolverError:
         return float("nan")
     if compiled.problem.status not in ("optimal", "optimal_inaccurate"):

@@ -16,6 +16,7 @@ Re tr(A R) = ½ tr(Ã Z) with Z a real 2N×2N PSD variable. Every function of Z 
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import cvxpy as cp
@@ -23,7 +24,7 @@ import numpy as np
 
 from lscbench.scenario import Scenario
 from lscbench.signal import max_sensing_snr, sensing_snr, sum_rate
-from solvers.beams import matched_sensing_beam, rzf_beams
+from solvers.beams import beam_covariances, matched_sensing_beam, recover_beams, rzf_beams
 from solvers.hermitian import complex_form, psd_part, real_form
 
 LN2 = np.log(2.0)
@@ -137,34 +138,6 @@ def initial_covariances(Hc: np.ndarray, scenario: Scenario) -> np.ndarray:
     return R
 
 
-def recover_beams(R: np.ndarray, Hc: np.ndarray, p_max: float) -> tuple[np.ndarray, float]:
-    """Rank-one recovery (Liu et al. / Hua et al.): w_m = R_m h_m* / √(h_m^T R_m h_m*) and
-    W_s W_s^H = ΣR_k + R_s − Σ w_m w_m^H, which keeps every SINR and the SNR.
-
-    R: normalised PSD covariances (M+1, N, N). Returns W (N, M+N) in watts and the relative smallest eigenvalue
-    of the residual before clipping.
-    """
-    m = Hc.shape[1]
-    R = p_max * R
-    total = np.sum(R, axis=0)
-    Wc = np.zeros((Hc.shape[0], m), dtype=complex)
-    for k in range(m):
-        v = R[k] @ np.conj(Hc[:, k])
-        gain = np.real(Hc[:, k] @ v)
-        if gain > 1e-300:
-            Wc[:, k] = v / np.sqrt(gain)
-    residual = total - Wc @ np.conj(Wc.T)
-    residual = 0.5 * (residual + np.conj(residual.T))
-    eigval, eigvec = np.linalg.eigh(residual)
-    min_eig = float(eigval[0] / max(np.real(np.trace(total)), 1e-300))
-    Ws = eigvec * np.sqrt(np.clip(eigval, 0.0, None))
-    W = np.concatenate([Wc, Ws], axis=1)
-    power = np.sum(np.abs(W) ** 2)
-    if power > p_max:  # solver tolerance can overshoot the trace bound by ~1e-9
-        W *= np.sqrt(p_max / power)
-    return W, min_eig
-
-
 def solve_slot(
     Hc: np.ndarray,
     hs: np.ndarray,
@@ -173,12 +146,14 @@ def solve_slot(
     snr_target: float | None = None,
     max_iter: int = 30,
     tol: float = 1e-4,
+    start: np.ndarray | None = None,
 ) -> SCAResult:
     """SCA beamforming for one slot.
 
-    Hc: complex (N, M); hs: complex (N,); lam: λ ≥ 0; snr_target: Γ_t (linear) or None. SCA starts from RZF
-    covariances and stops when the relative gain falls below ``tol`` or after ``max_iter`` iterations. Never
-    raises on solver failure: the status says what happened.
+    Hc: complex (N, M); hs: complex (N,); lam: λ ≥ 0; snr_target: Γ_t (linear) or None; start: beams W
+    (N, M+N) in watts to start from (the fast engine's point, for the polish), else RZF covariances. SCA stops when
+    the relative gain falls below ``tol`` or after ``max_iter`` iterations. Never raises on solver failure: the
+    status says what happened (CVXPY's "inaccurate" warnings become ``optimal_inaccurate``).
     """
     tic = time.perf_counter()
     s = scenario
@@ -186,8 +161,9 @@ def solve_slot(
     data = SlotData.from_channels(Hc, hs, s)
     weight = lam / s.snr_min_lin
     compiled = compiled_problem(n, m)
-    R = initial_covariances(Hc, s)
-    best, best_value = R, data.objective(R, weight) if snr_target is None else -np.inf
+    R = initial_covariances(Hc, s) if start is None else beam_covariances(start, m) / s.p_max_w
+    start_feasible = snr_target is None or data.terms(R)[2] >= snr_target
+    best, best_value = R, data.objective(R, weight) if start_feasible else -np.inf
     trace: list[float] = []
     status, cvxpy_s, solver_s, iterations = "optimal", 0.0, 0.0, 0
 
@@ -209,7 +185,9 @@ def solve_slot(
             try:
                 # A fresh Clarabel each time: updating the cached solver's data in place failed on slots that
                 # a fresh solver solves, after slots of a very different scale (e.g. the paper preset).
-                compiled.problem.solve(solver=cp.CLARABEL, warm_start=False)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", UserWarning)  # the status says "optimal_inaccurate"
+                    compiled.problem.solve(solver=cp.CLARABEL, warm_start=False)
                 solver_status = compiled.problem.status
             except cp.error.SolverError as exc:
                 solver_status = f"solver_error: {exc}".splitlines()[0]
@@ -249,143 +227,30 @@ def solve_slot(
 
 
 @dataclass
-class EpisodeBeams:
-    """Per-slot SCA over one episode at one λ: W (T, N, M+N), per-slot rate (T,) and SNR (T,), the results."""
+class PolishedBeams:
+    """Beams after the polish: W (T, N, M+N) watts; per slot the SDR/SCA status and whether its beam was kept."""
 
-    lam: float
     W: np.ndarray
-    rate: np.ndarray
-    snr: np.ndarray
-    results: list[SCAResult]
-
-    @property
-    def avg_snr(self) -> float:
-        return float(np.mean(self.snr))
+    status: list[str]
+    polished: np.ndarray
+    """(T,) bool: the SDR/SCA beam replaced the engine's."""
 
 
-def beamform_episode(
-    Hc: np.ndarray, hs: np.ndarray, scenario: Scenario, lam: float, snr_target: float | None = None
-) -> EpisodeBeams:
-    """Per-slot SCA for channels Hc (T, N, M) and hs (T, N) at one λ.
+def polish(Hc: np.ndarray, hs: np.ndarray, W: np.ndarray, scenario: Scenario, max_iter: int = 5) -> PolishedBeams:
+    """Polish the engine's beams W (T, N, M+N) of T slots (Hc (T, N, M), hs (T, N)) by SDR/SCA started from them
+    (methods.md §3): maximise R(t) subject to SNR(t) ≥ the engine's SNR(t) in that slot.
 
-    Every slot starts from its RZF point: warm starts from another λ's solution stop SCA early near that
-    solution, which made the average SNR depend on the order of evaluation rather than on λ alone.
-    """
-    results = [solve_slot(Hc[t], hs[t], scenario, lam=lam, snr_target=snr_target) for t in range(len(Hc))]
-    return _episode_beams(lam, results)
-
-
-def _episode_beams(lam: float, results: list[SCAResult]) -> EpisodeBeams:
-    return EpisodeBeams(
-        lam=lam,
-        W=np.array([r.W for r in results]),
-        rate=np.array([r.rate for r in results]),
-        snr=np.array([r.snr for r in results]),
-        results=results,
-    )
-
-
-@dataclass
-class LambdaFit:
-    """The episode-exact λ of the average sensing requirement, and how it was reached."""
-
-    beams: EpisodeBeams
-    regime: str
-    """``free`` (λ = 0 meets it), ``binding`` (searched), ``infeasible`` (no beam meets it) or ``unreached``."""
-    evaluations: int
-
-
-def least_slack_lambda(
-    Hc: np.ndarray,
-    hs: np.ndarray,
-    scenario: Scenario,
-    rel_slack: float = 0.01,
-    bracket_ratio: float = 1.25,
-    max_evaluations: int = 12,
-    lam_cap: float = 1e6,
-    start: float | None = None,
-    factor: float = 4.0,
-) -> LambdaFit:
-    """Find the λ ≥ 0 at which the episode's average SNR meets Γ_min with the least slack.
-
-    λ is the multiplier of the average constraint, so the smallest λ that meets it gives the most rate.
-    Without ``start`` the search tries λ = 0 (the requirement may be free), then brackets upwards by factors
-    of ``factor`` from 1; with ``start`` (a neighbouring problem's λ) it brackets from there, up or down. It then
-    bisects the bracket geometrically until an evaluation lands in [Γ_min, (1+rel_slack) Γ_min] or the bracket
-    is within ``bracket_ratio``. The average SNR jumps where a slot's SCA solution switches (a UAV's beam
-    turns on or off), so λ alone cannot always hit the band; the bracket's two solutions are then blended
-    (``mix_covariances``). If even all power on the target cannot reach Γ_min on average, the requirement is
-    infeasible and λ = 0. Hc: (T, N, M), hs: (T, N).
+    So neither a slot's rate nor its SNR can fall, whatever the sensing requirement and λ were: a polished beam
+    is kept only when both hold exactly, else the engine's beam stays. The target is raised by 1e−7 relative so
+    that the solver's tolerance cannot take the SNR below the engine's.
     """
     s = scenario
-    goal = s.snr_min_lin
-    evaluations = 0
-
-    def evaluate(lam: float) -> EpisodeBeams:
-        nonlocal evaluations
-        evaluations += 1
-        return beamform_episode(Hc, hs, s, lam)
-
-    def in_band(beams: EpisodeBeams) -> bool:
-        return goal <= beams.avg_snr <= goal * (1 + rel_slack)
-
-    if np.mean(max_sensing_snr(hs, s.p_max_w, s.noise_gbs_w, s.sensing_gain_lin)) < goal:
-        return LambdaFit(evaluate(0.0), "infeasible", evaluations)
-
-    below = above = None
-    trial = evaluate(0.0 if start is None else start)
-    lam = 1.0 if start is None else start
-    while above is None or below is None:
-        if trial.avg_snr >= goal:
-            above = trial
-            if trial.lam == 0.0:
-                return LambdaFit(trial, "free", evaluations)
-            if below is not None or in_band(trial):
-                break
-            lam = trial.lam / factor if trial.lam / factor > 1e-3 * (start or 1.0) else 0.0
-        else:
-            below = trial
-            if above is not None:
-                break
-            lam = trial.lam * factor if trial.lam > 0 else lam
-            if lam > lam_cap:
-                return LambdaFit(trial, "unreached", evaluations)
-        trial = evaluate(lam)
-    while not in_band(above) and above.lam > bracket_ratio * below.lam and evaluations < max_evaluations:
-        trial = evaluate(float(np.sqrt(below.lam * above.lam)) if below.lam > 0 else above.lam / factor)
-        if trial.avg_snr >= goal:
-            above = trial
-        else:
-            below = trial
-    if in_band(above):
-        return LambdaFit(above, "binding", evaluations)
-    # Aim inside the band so that the blend's rounding cannot fall short of Γ_min.
-    blend = mix_covariances(below, above, Hc, hs, s, goal * (1 + 0.25 * rel_slack))
-    return LambdaFit(blend, "binding", evaluations)
-
-
-def mix_covariances(
-    below: EpisodeBeams, above: EpisodeBeams, Hc: np.ndarray, hs: np.ndarray, scenario: Scenario, goal: float
-) -> EpisodeBeams:
-    """Blend the two bracket solutions' covariances, (1−θ) R_below + θ R_above in every slot, with the θ ∈ [0, 1]
-    at which the average SNR, linear in the covariances, equals ``goal``; then recover beams. The blend is
-    feasible because the SDR's feasible set is convex. It keeps λ of ``above``."""
-    s = scenario
-    theta = float(np.clip((goal - below.avg_snr) / (above.avg_snr - below.avg_snr), 0.0, 1.0))
-    results = []
-    for t, (lo, hi) in enumerate(zip(below.results, above.results)):
-        R = (1.0 - theta) * lo.covariances + theta * hi.covariances
-        W, min_eig = recover_beams(R, Hc[t], s.p_max_w)
-        rate = float(sum_rate(Hc[t], W, s.noise_uav_w))
-        snr = float(sensing_snr(hs[t], W, s.noise_gbs_w, s.sensing_gain_lin))
-        weight = above.lam / s.snr_min_lin
-        results.append(
-            SCAResult(
-                W=W, rate=rate, snr=snr, objective=rate + weight * snr,
-                sdr_objective=SlotData.from_channels(Hc[t], hs[t], s).objective(R, weight),
-                iterations=lo.iterations + hi.iterations, status=hi.status,
-                cvxpy_s=lo.cvxpy_s + hi.cvxpy_s, solver_s=lo.solver_s + hi.solver_s,
-                wall_s=lo.wall_s + hi.wall_s, recovery_min_eig=min_eig, covariances=R,
-            )
-        )
-    return _episode_beams(above.lam, results)
+    rate = sum_rate(Hc, W, s.noise_uav_w)
+    snr = sensing_snr(hs, W, s.noise_gbs_w, s.sensing_gain_lin)
+    out, statuses, polished = W.copy(), [], np.zeros(len(W), dtype=bool)
+    for t in range(len(W)):
+        result = solve_slot(Hc[t], hs[t], s, lam=0.0, snr_target=snr[t] * (1 + 1e-7), start=W[t], max_iter=max_iter)
+        statuses.append(result.status)
+        if result.status in OK_STATUSES and result.rate >= rate[t] and result.snr >= snr[t]:
+            out[t], polished[t] = result.W, True
+    return PolishedBeams(out, statuses, polished)

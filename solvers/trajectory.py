@@ -143,6 +143,28 @@ class TrajectoryNLP:
             wall_s=time.perf_counter() - tic,
         )
 
+    def collision_free_starts(self, target: np.ndarray, positions0: np.ndarray, rng: np.random.Generator,
+                              tries: int = 8) -> list[np.ndarray]:
+        """Collision-free trajectories near positions0 (T+1, M, 2), for a start where positions0 collides.
+
+        Each try displaces every UAV's path by a bump sin(π t/T)·o_m, with o_m a random offset of growing
+        length (D_min, 2 D_min, …), which breaks the symmetry of paths that meet head-on, and solves the NLP with
+        W = 0 (constraints only) from there. Returns the first trajectory that passes the harness's checks, in a
+        list that is empty when no try found one.
+        """
+        s = self.scenario
+        bump = np.sin(np.pi * np.arange(s.n_slots + 1) / s.n_slots)[:, None, None]
+        W0 = np.zeros((s.n_slots, s.n_antennas, s.n_uavs + s.n_antennas), dtype=complex)
+        for k in range(tries):
+            angle = rng.uniform(0, 2 * np.pi, s.n_uavs)
+            offset = (k + 1) * s.d_min * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+            start = positions0 + bump * offset
+            positions, _, _ = self._run(W0, target, start)
+            free = not np.any(collision_violations(positions, s.uav_altitude, target, s.d_min))
+            if free and np.all(np.isfinite(positions)) and speed_met(positions, s.uav_speed):
+                return [positions]
+        return []
+
     def _run(self, W: np.ndarray, target: np.ndarray, positions0: np.ndarray) -> tuple[np.ndarray, float, dict]:
         s = self.scenario
         Wn = W / np.sqrt(s.noise_uav_w)

@@ -6,7 +6,13 @@ from lscbench import Scenario, compare, make_episodes
 from lscbench.calibrate import calibrate
 from lscbench.episodes import straight_flight_channels
 from lscbench.methods.base import FitContext
-from lscbench.methods.model_based import StraightZF, smallest_covering, zf_share_beams
+from lscbench.methods.model_based import (
+    StraightZF,
+    share_intervals,
+    smallest_covering,
+    smallest_covering_share,
+    zf_share_beams,
+)
 from lscbench.signal import sensing_snr
 
 MODEL_BASED = "random,straight-zf,sca-straight,sca"
@@ -53,6 +59,50 @@ def test_every_method_stays_below_the_dpc_bound(default_run):
     assert (rows["rate"] <= rows["bound"] * (1 + 1e-6)).all()
 
 
+def test_sanity_ordering_of_the_methods(default_run):
+    _, episodes, slots, _ = default_run
+    by = {m: g.set_index("episode") for m, g in episodes.groupby("method")}
+    mean = {m: g["sum_rate"].mean() for m, g in by.items()}
+    # In the mean: a better method of the family earns more.
+    assert mean["random"] < mean["straight-zf"] < mean["sca-straight"] <= mean["sca"]
+    # Per episode where it must hold: the oracle beats a feasible sca-straight (test above), and no beam beats
+    # the DPC bound on the oracle's own trajectory.
+    sca_slots = slots[(slots["method"] == "sca") & slots["rate"].notna()]
+    bound = sca_slots.groupby("episode")["bound"].sum()
+    assert np.all(by["sca"]["sum_rate"] <= bound.loc[by["sca"].index] * (1 + 1e-6))
+
+
+def test_straight_zf_senses_in_the_null_space_of_the_uavs():
+    s = Scenario.preset("default")
+    episodes = make_episodes(s, 2, seed=0, split="train")
+    Hc, hs = straight_flight_channels(s, episodes)
+    W = zf_share_beams(Hc, hs, s, 0.3)
+    leak = np.abs(np.swapaxes(Hc, -1, -2) @ W[..., s.n_uavs:]) ** 2  # |h_m^T W_s|², watts at UAV m
+    assert np.all(leak <= 1e-9 * s.noise_uav_w)  # a billionth of the noise: no interference at all
+    snr = sensing_snr(hs, W, s.noise_gbs_w, s.sensing_gain_lin)
+    assert np.all(snr > 0)
+
+
+def test_oracle_avoids_a_target_that_crosses_the_straight_flights():
+    from lscbench.constraints import collision_violations
+    from lscbench.evaluate import score_trajectory
+    from lscbench.methods.model_based import SCAOracle
+    from lscbench.mobility import straight_flight_path
+
+    # The target hovers at the UAVs' altitude on their straight path.
+    s = Scenario.preset("default").replace(
+        n_slots=12, n_uavs=2, n_antennas=4, uav_start_box=((-130.0, -120.0), (85.0, 95.0)),
+        uav_end_box=((-40.0, -30.0), (85.0, 95.0)), target_start=(-80.0, 90.0, 80.0), target_speed=0.5,
+        target_elevation0=0.0, gm_mean_elevation=0.0, gm_std_elevation=0.0)
+    episodes = make_episodes(s, 2, seed=0)
+    for i in range(2):
+        straight = straight_flight_path(episodes.uav_start[i], episodes.uav_end[i], s.n_slots, s.uav_speed)
+        assert collision_violations(straight, s.uav_altitude, episodes.target[i], s.d_min).sum() > 0
+        plan = SCAOracle().plan(s, episodes.select([i]), np.random.default_rng(i))
+        record, _ = score_trajectory(s, episodes, i, plan.positions, plan.W)
+        assert record["n_collisions"] == 0 and record["feasible"]
+
+
 def test_paper_preset_runs_everything_and_reports_sensing_unmet(tmp_path):
     code, episodes, _, _ = run_compare(tmp_path, "paper", 1, overrides=SMALL)
     assert code == 0
@@ -61,8 +111,8 @@ def test_paper_preset_runs_everything_and_reports_sensing_unmet(tmp_path):
     assert (episodes["sensing_snr_db"] < -60).all()
 
 
-def test_straight_zf_share_is_the_smallest_that_covers_95_percent():
-    s = Scenario.preset("default")
+def test_straight_zf_share_covers_the_most_train_episodes_with_the_least_power():
+    s = Scenario.preset("default").replace(n_uavs=1)  # one UAV: the requirement is met in most episodes
     method = StraightZF()
     method.fit(s, FitContext(run=0, seed=0, training_episodes=40))
     episodes = make_episodes(s, 40, seed=0, split="train")
@@ -72,9 +122,21 @@ def test_straight_zf_share_is_the_smallest_that_covers_95_percent():
         snr = sensing_snr(hs, zf_share_beams(Hc, hs, s, share), s.noise_gbs_w, s.sensing_gain_lin)
         return np.mean(snr.mean(axis=-1) >= s.snr_min_lin * (1 - 1e-9))
 
-    assert 0 < method.share < 1
-    assert covered(method.share) >= 0.95
-    assert covered(method.share - 1e-3) < 0.95
+    grid = np.linspace(0, 1, 201)
+    best = max(covered(r) for r in grid)
+    assert covered(method.share) >= min(best, 0.95)
+    assert all(covered(r) < covered(method.share) for r in grid if r < method.share - 1e-9)
+
+
+def test_smallest_covering_share_handles_snr_that_falls_with_the_share():
+    # Episode intervals of ρ: [0.2, 1], [0.5, 1], [0, 0.1] (sensing beam weaker than the leak), and empty.
+    low, high = np.array([0.2, 0.5, 0.0, 0.7]), np.array([1.0, 1.0, 0.1, 0.6])
+    assert smallest_covering_share(low, high, coverage=0.5) == 0.5  # 2 of 4 first at 0.5 ([0.2, 1] and [0.5, 1])
+    assert smallest_covering_share(low, high, coverage=0.25) == 0.0
+    assert smallest_covering_share(low, high, coverage=0.95) == 0.5  # unreachable: most coverage, least ρ
+    a, b = np.array([[2.0, 0.5]]), np.array([[1.0, 1.5]])  # slot 0 falls with ρ, slot 1 rises
+    lo, hi = share_intervals(a, b, goal=1.0)
+    np.testing.assert_allclose([lo[0], hi[0]], [0.5, 1.0])
 
 
 def test_smallest_covering():

@@ -1,12 +1,11 @@
 import numpy as np
 import pytest
 
-from lscbench import Scenario, channel_vector, make_episodes, sinr
+from lscbench import Scenario, channel_vector, sinr
 from lscbench.channel import uav_channels
-from lscbench.episodes import straight_flight_channels
 from lscbench.signal import max_sensing_snr, scale_to_power, sum_rate, total_power
 from solvers.dpc import dpc_sum_capacity
-from solvers.sca import SlotData, least_slack_lambda, solve_slot
+from solvers.sca import SlotData, solve_slot
 
 
 def random_slots(scenario, count, seed):
@@ -95,23 +94,6 @@ def small_scenario(**fields):
         n_slots=10, uav_start_box=((-120.0, -100.0), (80.0, 100.0)), uav_end_box=((-60.0, -40.0), (80.0, 100.0)),
         **fields,
     )
-
-
-def test_lambda_search_meets_the_requirement_with_little_slack():
-    base = small_scenario()
-    ep = make_episodes(base, 1, seed=5)
-    Hc, hs = (a[0] for a in straight_flight_channels(base, ep))
-    rate_only = least_slack_lambda(Hc, hs, base.replace(snr_min=-100.0)).beams.avg_snr
-    best = float(np.mean(max_sensing_snr(hs, base.p_max_w, base.noise_gbs_w, base.sensing_gain_lin)))
-    # A requirement halfway (in dB) between what rate-only beams leak and the maximum binds for sure.
-    s = base.replace(snr_min=float(5 * np.log10(rate_only * best)))
-    fit = least_slack_lambda(Hc, hs, s)
-    assert fit.regime == "binding" and fit.beams.lam > 0
-    slack = fit.beams.avg_snr / s.snr_min_lin - 1
-    assert 0 <= slack <= 0.01
-    assert np.all(total_power(fit.beams.W) <= s.p_max_w * (1 + 1e-6))
-    assert least_slack_lambda(Hc, hs, base.replace(snr_min=-100.0)).regime == "free"
-    assert least_slack_lambda(Hc, hs, base.replace(sensing_gain_db=0.0)).regime == "infeasible"
 
 
 def test_problems_are_dpp_and_compiled_once_per_shape():

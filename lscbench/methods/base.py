@@ -42,6 +42,8 @@ class Decision:
 
     W: np.ndarray
     headings: np.ndarray | None = None
+    solver_status: str | None = None
+    """What the method's solver said of this slot (``optimal``, ``optimal_inaccurate``, …), if it has one."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,8 @@ class Plan:
 
     positions: np.ndarray
     W: np.ndarray
+    solver_status: list[str] | None = None
+    """Per slot, what the method's solver said (``optimal``, ``optimal_inaccurate``, …), if it has one."""
 
 
 @dataclass(frozen=True)
@@ -84,6 +88,9 @@ class Method:
     learning: ClassVar[bool] = False
     constrained: ClassVar[bool] = True
     """Whether the harness applies the straight-flight rule of system-model §3 to the method's headings."""
+    episodes_per_unit: ClassVar[int | None] = None
+    """Set by a method with nothing to fit whose episodes are slow: the harness then splits its eval episodes into
+    units of this many, so that workers overlap them (harness §3)."""
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         """Prepare on the train split; returns one training record per training episode (none by default)."""

@@ -17,9 +17,9 @@ from lscbench.methods.registry import register
 from lscbench.mobility import straight_flight_path
 from lscbench.scenario import Scenario
 from lscbench.signal import sensing_snr, sum_rate
-from solvers.beams import matched_sensing_beam, rzf_beams
-from solvers.sca import beamform_episode, least_slack_lambda, solve_slot
-from solvers.trajectory import trajectory_nlp
+from solvers.beams import rzf_beams
+from solvers.engine import solve_slots
+from solvers.lambda_fit import EpisodeBeams, beamform, least_slack_lambdas
 
 # Share of train episodes in which a fitted parameter must meet the sensing requirement (methods.md §2–§3).
 FIT_COVERAGE = 0.95
@@ -40,12 +40,47 @@ def smallest_covering(thresholds: np.ndarray, coverage: float = FIT_COVERAGE) ->
     return float(finite[-1]) if len(finite) else 0.0
 
 
+def share_intervals(a: np.ndarray, b: np.ndarray, goal: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per episode, the interval [low, high] ⊆ [0, 1] of shares ρ with (1−ρ)·a + ρ·b ≥ ``goal`` in every slot;
+    a, b (E, T) are the SNRs at ρ = 0 and 1. Empty intervals have low > high. → (E,), (E,)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        low = np.where(b > a, (goal - a) / (b - a), np.where(a >= goal, 0.0, np.inf))
+        high = np.where(b < a, (a - goal) / (a - b), np.where(b >= goal, 1.0, -np.inf))
+    return np.maximum(low.max(axis=-1), 0.0), np.minimum(high.min(axis=-1), 1.0)
+
+
+def smallest_covering_share(low: np.ndarray, high: np.ndarray, coverage: float = FIT_COVERAGE) -> float:
+    """The smallest ρ inside the intervals of at least ``coverage`` of the episodes, else the smallest ρ inside
+    as many as any ρ is; coverage only rises at an interval's low end, so those (and 0) are the candidates."""
+    candidates = np.unique(np.concatenate([[0.0], low[low <= high]]))
+    covered = np.array([np.mean((low <= r) & (r <= high)) for r in candidates])
+    enough = covered >= coverage * (1 - 1e-12)
+    return float(candidates[np.argmax(enough)] if enough.any() else candidates[np.argmax(covered)])
+
+
+def null_space_sensing_beam(Hc: np.ndarray, hs: np.ndarray, power: float) -> np.ndarray:
+    """W_s with ``power`` on conj(h_s) projected onto the null space of the UAVs' channels (methods.md §2), so
+    that h_m^T W_s = 0 for every UAV: (..., N, M), (..., N) → (..., N, N). With M ≥ N, or where the projection
+    vanishes (h_s in the UAVs' span), it is the matched beam."""
+    G = np.swapaxes(Hc, -1, -2)  # (..., M, N): rows h_m^T
+    Q, _ = np.linalg.qr(np.conj(np.swapaxes(G, -1, -2)))  # orthonormal basis of span{conj(h_m)}
+    matched = np.conj(hs)[..., None]
+    projected = matched - Q @ (np.conj(np.swapaxes(Q, -1, -2)) @ matched)
+    norm = np.linalg.norm(projected, axis=(-2, -1), keepdims=True)
+    usable = (Hc.shape[-1] < Hc.shape[-2]) & (norm > 1e-9 * np.linalg.norm(matched, axis=(-2, -1), keepdims=True))
+    direction = np.where(usable, projected / np.where(norm > 0, norm, 1.0),
+                         matched / np.linalg.norm(matched, axis=(-2, -1), keepdims=True))
+    Ws = np.zeros(hs.shape + (hs.shape[-1],), dtype=complex)
+    Ws[..., :, 0] = np.sqrt(power) * direction[..., 0]
+    return Ws
+
+
 def zf_share_beams(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario, share: float) -> np.ndarray:
-    """[√(1−ρ) W_c, √ρ W_s]: RZF communication beams and the matched sensing beam, each normalised to P_max
+    """[√(1−ρ) W_c, √ρ W_s]: RZF communication beams and the null-space sensing beam, each normalised to P_max
     (so the RZF regulariser uses the full budget and SNR is linear in ρ). (..., N, M), (..., N) → (..., N, M+N)."""
     s = scenario
     Wc = rzf_beams(Hc, s.noise_uav_w, s.p_max_w)
-    Ws = matched_sensing_beam(hs, s.p_max_w)
+    Ws = null_space_sensing_beam(Hc, hs, s.p_max_w)
     return np.concatenate([np.sqrt(1.0 - share) * Wc, np.sqrt(share) * Ws], axis=-1)
 
 
@@ -62,16 +97,14 @@ class StraightZF(CausalMethod):
         s = scenario
         episodes = make_episodes(s, context.training_episodes, seed=context.seed, split="train")
         Hc, hs = straight_flight_channels(s, episodes)
-        # SNR is linear in ρ: SNR(ρ) = (1−ρ)·a + ρ·b, per slot.
+        # SNR is linear in ρ: SNR(ρ) = (1−ρ)·a + ρ·b, per slot. The null-space beam can sense less than the
+        # communication beams leak (b < a), so SNR may fall with ρ: each episode meets the requirement on an
+        # interval of ρ, and the fit counts coverage on those intervals.
         snr = lambda share: sensing_snr(hs, zf_share_beams(Hc, hs, s, share), s.noise_gbs_w, s.sensing_gain_lin)  # noqa: E731
         a, b = snr(0.0), snr(1.0)
-        goal = s.snr_min_lin
         if s.sensing_constraint == "average":
             a, b = a.mean(axis=-1, keepdims=True), b.mean(axis=-1, keepdims=True)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            need = np.where(a >= goal, 0.0, np.where(b > a, (goal - a) / (b - a), np.inf))
-        need = np.where(need <= 1.0, need, np.inf).max(axis=-1)
-        self.share = smallest_covering(need)
+        self.share = smallest_covering_share(*share_intervals(a, b, s.snr_min_lin))
         return []
 
     def fitted_parameters(self) -> dict:
@@ -94,25 +127,21 @@ def per_slot_target(scenario: Scenario) -> float | None:
     return scenario.snr_min_lin if scenario.sensing_constraint == "per_slot" else None
 
 
-def fit_episode_beams(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario, hint: float | None = None):
-    """Beams of one episode that meet its sensing requirement with the least slack: the λ search under
-    ``average`` (started near ``hint``, a neighbouring problem's λ, when given), per-slot SNR targets at λ = 0
-    under ``per_slot``. Returns (beams, regime)."""
+def fit_episode_beams(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario, hint: np.ndarray | None = None
+                      ) -> EpisodeBeams:
+    """Engine beams of E episodes (Hc (E, T, N, M), hs (E, T, N)) that meet each one's sensing requirement with
+    the least slack: the λ search under ``average`` (started near ``hint`` (E,), a neighbouring problem's λ, when
+    given), per-slot SNR targets at λ = 0 under ``per_slot`` (regime ``per_slot``)."""
     target = per_slot_target(scenario)
     if target is not None:
-        beams = beamform_episode(Hc, hs, scenario, 0.0, snr_target=target)
-        return beams, "per_slot"
-    if hint:
-        fit = least_slack_lambda(Hc, hs, scenario, start=hint, factor=1.5)
-    else:
-        fit = least_slack_lambda(Hc, hs, scenario)
-    return fit.beams, fit.regime
+        return beamform(Hc, hs, scenario, 0.0, snr_target=target, regime="per_slot")
+    return least_slack_lambdas(Hc, hs, scenario, hint=hint)
 
 
 @register
 class SCAStraight(CausalMethod):
-    """Straight flights and per-slot SCA with one λ, fitted on train as the smallest λ that meets the
-    average requirement in 95 % of train episodes."""
+    """Straight flights and per-slot beams at one λ, fitted on train as the smallest λ that meets the average
+    requirement in 95 % of train episodes; each slot's beams come from the engine, polished by SDR/SCA."""
 
     name = "sca-straight"
 
@@ -125,17 +154,14 @@ class SCAStraight(CausalMethod):
         if per_slot_target(s) is not None:
             return []
         episodes = make_episodes(s, context.fit_episodes, seed=context.seed, split="train")
-        Hc, hs = straight_flight_channels(s, episodes)
-        thresholds = []
-        for i in range(len(episodes)):
-            beams, regime = fit_episode_beams(Hc[i], hs[i], s)
-            self.regimes.append(regime)
-            thresholds.append(beams.lam if regime in ("free", "binding") else np.inf)
-        self.lam = smallest_covering(np.array(thresholds))
+        beams = fit_episode_beams(*straight_flight_channels(s, episodes), s)
+        self.regimes = [str(r) for r in beams.regime]
+        met = np.isin(beams.regime, ("free", "binding"))
+        self.lam = smallest_covering(np.where(met, beams.lam, np.inf))
         return []
 
     def fitted_parameters(self) -> dict:
-        return {"lambda": self.lam, "train_regimes": self.regimes}
+        return {"lambda": self.lam, "fit_episodes": len(self.regimes), "train_regimes": self.regimes}
 
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator):
         return _SCAPolicy(scenario, self.lam)
@@ -147,37 +173,54 @@ class _SCAPolicy:
 
     def decide(self, state: SlotState) -> Decision:
         s = self.scenario
-        result = solve_slot(state.Hc, state.hs, s, lam=self.lam, snr_target=per_slot_target(s))
-        return Decision(result.W, None)
+        from solvers.sca import polish  # cvxpy loads where a method needs it
+
+        Hc, hs = state.Hc[None], state.hs[None]
+        fast = solve_slots(Hc, hs, s, lam=self.lam, snr_target=per_slot_target(s))
+        polished = polish(Hc, hs, fast.W, s)
+        return Decision(polished.W[0], None, solver_status=polished.status[0])
 
 
 @register
 class SCAOracle(OracleMethod):
-    """The oracle: knows the target's path, and alternates per-slot SCA (with the episode-exact λ) and a
-    CasADi trajectory step, from straight flights, keeping a step only when the episode objective improves."""
+    """The oracle: knows the target's path, and alternates per-slot beams at the episode-exact λ (the engine)
+    and a CasADi trajectory step, from straight flights or, where those collide, from collision-free starts,
+    keeping a step only when the episode objective improves; the final beams are polished by SDR/SCA."""
 
     name = "sca"
+    episodes_per_unit = 1
     max_rounds = 4
     rel_improvement = 1e-3
 
     def plan(self, scenario: Scenario, episode: Episodes, rng: np.random.Generator) -> Plan:
+        from solvers.sca import polish  # cvxpy and casadi load where a method needs them
+        from solvers.trajectory import trajectory_nlp
+
         s = scenario
         target = episode.target[0]
         hs = channel_vector(target[:-1], s)
-        positions = straight_flight_path(episode.uav_start[0], episode.uav_end[0], s.n_slots, s.uav_speed)
-        beams, _ = fit_episode_beams(uav_channels(positions[:-1], s), hs, s)
-        score = self._score(positions, beams.W, target, hs, s)
         nlp = trajectory_nlp(s)
+        straight = straight_flight_path(episode.uav_start[0], episode.uav_end[0], s.n_slots, s.uav_speed)
+        starts = [straight]
+        if not self._collision_free(straight, target, s):
+            starts.extend(nlp.collision_free_starts(target, straight, rng))
+        best = None
+        for positions in starts:
+            beams = self._beams(positions, hs, s)
+            candidate = (self._score(positions, beams.W[0], target, hs, s), positions, beams)
+            best = candidate if best is None or candidate[0] > best[0] else best
+            if candidate[0][0]:  # the first collision-free start is where the rounds begin
+                break
+        score, positions, beams = best
         for _ in range(self.max_rounds):
-            moved = nlp.solve(beams.W, target, positions)
+            moved = nlp.solve(beams.W[0], target, positions)
             # IPOPT's status is advisory: a step counts when its positions pass the harness's own checks.
             if not (np.all(np.isfinite(moved.positions)) and speed_met(moved.positions, s.uav_speed)):
                 break
             # The SNR does not depend on the UAVs, so the old beams still meet the requirement on the new path.
-            candidates = [(self._score(moved.positions, beams.W, target, hs, s), moved.positions, beams)]
-            Hc = uav_channels(moved.positions[:-1], s)
-            refit, _ = fit_episode_beams(Hc, hs, s, hint=beams.lam)
-            candidates.append((self._score(moved.positions, refit.W, target, hs, s), moved.positions, refit))
+            candidates = [(self._score(moved.positions, beams.W[0], target, hs, s), moved.positions, beams)]
+            refit = self._beams(moved.positions, hs, s, hint=beams.lam)
+            candidates.append((self._score(moved.positions, refit.W[0], target, hs, s), moved.positions, refit))
             best_score, best_positions, best_beams = max(candidates, key=lambda c: c[0])
             if best_score <= score:
                 break
@@ -186,15 +229,27 @@ class SCAOracle(OracleMethod):
             score, positions, beams = best_score, best_positions, best_beams
             if improved_rate and gain < self.rel_improvement:
                 break
-        return Plan(positions, beams.W)
+        Hc = uav_channels(positions[:-1], s)
+        polished = polish(Hc, hs, beams.W[0], s)
+        return Plan(positions, polished.W, solver_status=polished.status)
 
     @staticmethod
+    def _beams(positions: np.ndarray, hs: np.ndarray, scenario: Scenario, hint=None) -> EpisodeBeams:
+        Hc = uav_channels(positions[:-1], scenario)
+        return fit_episode_beams(Hc[None], hs[None], scenario, hint=hint)
+
+    @staticmethod
+    def _collision_free(positions: np.ndarray, target: np.ndarray, scenario: Scenario) -> bool:
+        s = scenario
+        return not np.any(collision_violations(positions, s.uav_altitude, target, s.d_min))
+
+    @classmethod
     def _score(
-        positions: np.ndarray, W: np.ndarray, target: np.ndarray, hs: np.ndarray, scenario: Scenario
+        cls, positions: np.ndarray, W: np.ndarray, target: np.ndarray, hs: np.ndarray, scenario: Scenario
     ) -> tuple[bool, bool, float]:
         """The episode objective, ordered: (collision-free, sensing requirement met, sum-rate)."""
         s = scenario
-        collision_free = not np.any(collision_violations(positions, s.uav_altitude, target, s.d_min))
         snr = sensing_snr(hs, W, s.noise_gbs_w, s.sensing_gain_lin)
         met = bool(sensing_met(snr, s.snr_min_lin, s.sensing_constraint))
-        return collision_free, met, float(np.sum(sum_rate(uav_channels(positions[:-1], s), W, s.noise_uav_w)))
+        rate = float(np.sum(sum_rate(uav_channels(positions[:-1], s), W, s.noise_uav_w)))
+        return cls._collision_free(positions, target, s), met, rate

@@ -1,0 +1,395 @@
+"""The fast per-slot beamforming engine (methods.md §3): the problem of solvers.sca, for a whole batch of slots.
+
+For every slot b it maximises R(W) + λ_b·SNR(W)/Γ_min subject to ‖W‖_F² ≤ P_max, and optionally SNR(W) ≥ Γ_b.
+
+Algorithm: WMMSE (Shi et al., 2011) with the sensing term minorised. With the MMSE receivers u_m and weights
+ω_m = 1 + SINR_m of the current point, the sum-rate has the WMMSE lower bound, quadratic in W and tight at the
+current point; the sensing energy Σ_k |ĥ^T w_k|² is convex, so its linearisation at the current point is a lower
+bound too (a minorise–maximise step). The surrogate's maximiser under the power budget is
+w_k = (A + μI)⁻¹ b_k, with μ ≥ 0 found by Newton's method on the secular equation 1/‖W(μ)‖ = 1/√P (Moré and
+Sorensen, 1983), so every iteration costs one N×N eigendecomposition per slot. The true objective never decreases.
+Full power is always optimal (scaling W up raises every SINR and the SNR), so each iterate is scaled to the budget.
+Every slot runs from several starts (RZF with three sensing shares, MRT, and fixed random combinations of the
+channel directions) and keeps the best; SQUAREM extrapolation cuts the iterations about tenfold. A per-slot SNR
+target Γ_b is kept inside every step: the linearised sensing energy, a lower bound of the energy, must reach the
+target, with its multiplier found per step by regula falsi, so every iterate is feasible and the objective still
+never decreases. Those runs start from the starts above and from the unconstrained answers at extra weights on the
+SNR, each moved onto the target by shifting just enough power to the matched sensing beam.
+
+One sensing column suffices: for fixed communication beams the objective is convex in the sensing covariance,
+so its maximum over {R_s ⪰ 0, tr R_s ≤ p} is at an extreme point, which has rank one. A second sensing column
+holds the matched beam of the target repair. The returned W (B, N, M+N) pads the sensing block with zeros.
+
+Units inside: beams are normalised to ‖V‖_F = 1 (W = √P_max V) and channels to unit noise, a_m = √(P_max/σ²) h_m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lscbench.scenario import Scenario
+from lscbench.signal import max_sensing_snr, sensing_snr, sum_rate
+from solvers.beams import rzf_beams
+
+LN2 = np.log(2.0)
+# RZF starts with these shares of the budget on the sensing beam; the engine keeps the best start per slot.
+RZF_SENSING_SHARES = (0.02, 0.3, 0.9)
+MRT_SENSING_SHARE = 0.1
+RANDOM_STARTS = 2
+# Extra weights on the sensing energy (bits per unit energy) whose solutions start the search for an SNR target.
+PENALTY_PATH = (3.0, 30.0)
+
+
+@dataclass
+class EngineResult:
+    """The engine's answer for B slots. W (B, N, M+N) complex, in watts, always with ‖W‖_F² ≤ P_max."""
+
+    W: np.ndarray
+    rate: np.ndarray
+    """(B,) sum-rate in bps/Hz."""
+    snr: np.ndarray
+    """(B,) sensing SNR, linear."""
+    objective: np.ndarray
+    """(B,) R + λ·SNR/Γ_min of W."""
+    status: np.ndarray
+    """(B,) ``optimal`` (converged), ``max_iter`` (not converged), ``infeasible`` (the SNR target exceeds what any W reaches;
+    W is then the matched sensing beam, the closest one can come) or ``invalid_input`` (non-finite channels;
+    W = 0 and NaN values)."""
+    iterations: int
+    """WMMSE iterations of the longest-running start."""
+
+
+@dataclass(frozen=True)
+class _Slots:
+    """Normalised slot data: a (B, M, N) rows a_m^T; e (B, N) the unit matched beam conj(h_s)/‖h_s‖, so that
+    the sensing energy of a column v is |e^H v|²; snr_max (B,) the largest SNR any W reaches; goal (B,) an
+    optional floor on the sensing energy."""
+
+    a: np.ndarray
+    e: np.ndarray
+    snr_max: np.ndarray
+    goal: np.ndarray | None = None
+    """(B,) a floor on the sensing energy (the SNR target over snr_max), or None."""
+
+
+def _normalise(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario) -> _Slots:
+    s = scenario
+    a = np.sqrt(s.p_max_w / s.noise_uav_w) * np.swapaxes(Hc, -1, -2)
+    norm = np.linalg.norm(hs, axis=-1, keepdims=True)
+    e = np.conj(hs) / np.where(norm > 0, norm, 1.0)
+    return _Slots(a, e, max_sensing_snr(hs, s.p_max_w, s.noise_gbs_w, s.sensing_gain_lin))
+
+
+def _sensing_energy(slots: _Slots, V: np.ndarray) -> np.ndarray:
+    """Σ_k |e^H v_k|² = SNR / snr_max for normalised V (..., N, K) → (...)."""
+    proj = np.einsum("...n,...nk->...k", np.conj(slots.e), V)
+    return np.sum(proj.real**2 + proj.imag**2, axis=-1)
+
+
+def _rates(slots: _Slots, V: np.ndarray) -> np.ndarray:
+    """Σ_m log2(1 + SINR_m) for normalised V (..., N, K) → (...)."""
+    m = slots.a.shape[-2]
+    G = slots.a @ V
+    P = G.real**2 + G.imag**2
+    signal = np.diagonal(P[..., :m], axis1=-2, axis2=-1)
+    total = np.sum(P, axis=-1) + 1.0
+    return np.sum(np.log2(total) - np.log2(total - signal), axis=-1)
+
+
+def _objective(slots: _Slots, V: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Rate + weight·(sensing energy), weight (...) in bits per unit energy."""
+    return _rates(slots, V) + weight * _sensing_energy(slots, V)
+
+
+def _feasible_objective(slots: _Slots, V: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """The objective, or −inf where V is below the energy floor."""
+    value = _objective(slots, V, weight)
+    return value if slots.goal is None else np.where(_sensing_energy(slots, V) >= slots.goal, value, -np.inf)
+
+
+def _unit_power(V: np.ndarray) -> np.ndarray:
+    norm = np.sqrt(np.sum(V.real**2 + V.imag**2, axis=(-2, -1), keepdims=True))
+    return V / np.where(norm > 0, norm, 1.0)
+
+
+def _starts(Hc: np.ndarray, slots: _Slots, scenario: Scenario, seed: int) -> np.ndarray:
+    """Start points (S, B, N, M+1), each with unit power: RZF and MRT with sensing shares, and random beams.
+
+    The random starts are fixed random combinations of the unit directions conj(h_m)/‖h_m‖ and conj(h_s)/‖h_s‖,
+    which span every optimal beam; drawn once per call from ``seed`` and applied to every slot alike, they make
+    each slot's answer independent of the other slots in the batch.
+    """
+    s = scenario
+    Wc_rzf = rzf_beams(Hc, s.noise_uav_w, 1.0)
+    directions = np.conj(np.swapaxes(slots.a, -1, -2))
+    directions = directions / np.linalg.norm(directions, axis=-2, keepdims=True)
+    Wc_mrt = _unit_power(directions)
+    e = slots.e[..., None]
+    starts = [np.concatenate([np.sqrt(1 - r) * Wc_rzf, np.sqrt(r) * e], axis=-1) for r in RZF_SENSING_SHARES]
+    starts.append(np.concatenate([np.sqrt(1 - MRT_SENSING_SHARE) * Wc_mrt, np.sqrt(MRT_SENSING_SHARE) * e], axis=-1))
+    basis = np.concatenate([directions, e], axis=-1)  # (B, N, M+1)
+    rng = np.random.default_rng(seed)
+    k = basis.shape[-1]
+    for _ in range(RANDOM_STARTS):
+        mix = rng.standard_normal((k, k)) + 1j * rng.standard_normal((k, k))
+        starts.append(_unit_power(basis @ mix))
+    return np.stack(starts)
+
+
+def _secular_mu(d: np.ndarray, c2: np.ndarray, newton_steps: int = 30) -> np.ndarray:
+    """The μ ≥ 0 with Σ_i c2_i / (d_i + μ)² = 1, or 0 where that sum is already ≤ 1 at μ = 0.
+
+    d (..., N) ≥ 0 eigenvalues, c2 (..., N) ≥ 0 squared coefficients. φ(μ) = p(μ)^(−1/2) − 1 is concave and
+    increasing, so Newton's method from the left converges monotonically to the root; it starts at the lower
+    bound ‖c‖ − max d (since p(μ) ≥ ‖c‖² / (max d + μ)²).
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p0 = np.sum(np.where(c2 > 0, c2 / d**2, 0.0), axis=-1)
+    free = (p0 <= 1.0) & np.all((d > 0) | (c2 == 0), axis=-1)
+    norm_c = np.sqrt(np.sum(c2, axis=-1))
+    mu = np.maximum(norm_c - np.max(d, axis=-1), 1e-14 * (np.max(d, axis=-1) + norm_c + 1e-300))
+    for _ in range(newton_steps):
+        denom = d + mu[..., None]
+        p = np.sum(c2 / denom**2, axis=-1)
+        phi = p**-0.5 - 1.0
+        dphi = p**-1.5 * np.sum(c2 / denom**3, axis=-1)
+        mu = np.maximum(mu - phi / np.where(dphi > 0, dphi, np.inf), mu)
+        if np.all((np.abs(phi) < 1e-12) | free):
+            break
+    return np.where(free, 0.0, mu)
+
+
+def _wmmse_step(slots: _Slots, V: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """One minorise–maximise step from V (..., N, M+1) at per-problem weights (...) (bits per unit energy)."""
+    m = slots.a.shape[-2]
+    a = slots.a
+    G = a @ V  # (..., M, K): a_m^T v_k
+    P = G.real**2 + G.imag**2
+    total = np.sum(P, axis=-1) + 1.0
+    own = np.diagonal(G[..., :m], axis1=-2, axis2=-1)  # a_m^T v_m
+    u = own / total  # MMSE receivers
+    omega = total / (total - (own.real**2 + own.imag**2))  # 1 + SINR_m
+    A = np.einsum("...mi,...m,...mj->...ij", np.conj(a), omega * (u.real**2 + u.imag**2), a)
+    B = np.zeros_like(V)
+    B[..., :m] = np.swapaxes(np.conj(a), -1, -2) * (omega * u)[..., None, :]
+    kappa = LN2 * weight  # the objective in nats per unit of sensing energy
+    proj = np.einsum("...n,...nk->...k", np.conj(slots.e), V)  # e^H v_k
+    B += kappa[..., None, None] * slots.e[..., :, None] * proj[..., None, :]
+    d, Q = np.linalg.eigh(A)
+    d = np.clip(d, 0.0, None)
+    QH = np.swapaxes(np.conj(Q), -1, -2)
+    C = QH @ B
+    if slots.goal is None:
+        X = _power_limited(d, C)[0]
+    else:
+        X = _energy_floored(d, C, (QH @ slots.e[..., None])[..., 0], proj, slots.goal)
+    return _unit_power(Q @ X)
+
+
+def _power_limited(d: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """In the eigenbasis of A (eigenvalues d (..., N)): X = (D + μI)⁻¹ C with the μ of the power budget."""
+    mu = _secular_mu(d, np.sum(C.real**2 + C.imag**2, axis=-1))
+    return C / (d + mu[..., None])[..., None], mu
+
+
+def _energy_floored(d, C, q_e, proj, goal, grow_steps: int = 40, bisect_steps: int = 12) -> np.ndarray:
+    """The surrogate's maximiser under the budget and the energy floor, in the eigenbasis of A.
+
+    The energy's linearisation at the current point, L(V) = 2 Re Σ_k conj(e^H v0_k) e^H v_k − E0, is a lower
+    bound of the energy, so L ≥ goal keeps every step feasible. Its multiplier ν ≥ 0 adds ν·g_k,
+    g_k = e (e^H v0_k), to the linear term, i.e. ν q_e proj^T to C in the eigenbasis. Then, per eigenvalue i,
+    power = Σ_i (c2_i + 2ν r_i + ν² g_i)/(d_i + μ)² and L = 2 Σ_i (r_i + ν g_i)/(d_i + μ) − E0, with
+    c2_i = Σ_k |C_ik|², r_i = Re(conj(q_e,i) Σ_k conj(proj_k) C_ik) and g_i = |q_e,i|² E0, so the search
+    works on those scalars alone. L grows with ν, so the least ν that meets the floor is bracketed by growing
+    steps and found by regula falsi. d (..., N); C (..., N, K); q_e = Q^H e (..., N); proj = e^H v0_k (..., K);
+    goal (...).
+    """
+    energy0 = np.sum(proj.real**2 + proj.imag**2, axis=-1)
+    c2 = np.sum(C.real**2 + C.imag**2, axis=-1)
+    r = np.real(np.conj(q_e) * np.sum(np.conj(proj)[..., None, :] * C, axis=-1))
+    g = (q_e.real**2 + q_e.imag**2) * energy0[..., None]
+
+    def at(nu):
+        n = nu[..., None]
+        mu = _secular_mu(d, np.maximum(c2 + 2 * n * r + n**2 * g, 0.0))
+        return mu, 2 * np.sum((r + n * g) / (d + mu[..., None]), axis=-1) - energy0
+
+    zero = np.zeros(goal.shape)
+    lin0 = at(zero)[1]
+    nu = zero
+    if not np.all(lin0 >= goal):
+        high = np.sqrt(np.sum(c2, axis=-1) / np.maximum(np.sum(g, axis=-1), 1e-300))
+        low, f_low = zero, lin0 - goal
+        # L ≤ 2√E0 − E0 for unit power: from a point too far below the floor (an extrapolation) it cannot be
+        # met, and the caller rejects the step as infeasible.
+        reachable = 2 * np.sqrt(energy0) - energy0 >= goal
+        for _ in range(grow_steps):
+            f_high = at(high)[1] - goal
+            short = (f_high < 0) & reachable
+            if not np.any(short):
+                break
+            low, f_low = np.where(short, high, low), np.where(short, f_high, f_low)
+            high = np.where(short, 4 * high, high)
+        # The Illinois variant of regula falsi on f(ν) = L(ν) − goal, keeping the feasible end ``high``.
+        side = np.zeros(goal.shape, dtype=int)
+        for _ in range(bisect_steps):
+            mid = np.clip((low * f_high - high * f_low) / np.where(f_high > f_low, f_high - f_low, 1.0), low, high)
+            f = at(mid)[1] - goal
+            meets = f >= 0
+            f_low = np.where(meets & (side == 1), 0.5 * f_low, f_low)
+            f_high = np.where(~meets & (side == -1), 0.5 * f_high, f_high)
+            high, f_high = np.where(meets, mid, high), np.where(meets, f, f_high)
+            low, f_low = np.where(meets, low, mid), np.where(meets, f_low, f)
+            side = np.where(meets, 1, -1)
+            if np.all(f_high <= 1e-7 * np.maximum(goal, 1e-300)):
+                break
+        nu = np.where(lin0 >= goal, 0.0, high)
+    mu = at(nu)[0]
+    C = C + nu[..., None, None] * q_e[..., :, None] * proj[..., None, :]
+    return C / (d + mu[..., None])[..., None]
+
+
+def _squarem(slots: _Slots, V: np.ndarray, weight: np.ndarray, max_cycles: int, tol: float):
+    """Iterate the WMMSE step from V (P, N, K), one problem per row, with SQUAREM extrapolation (Varadhan and
+    Roland, 2008): from V, V1 = F(V) and V2 = F(V1) it tries F(V − 2αr + α²v), r = V1 − V, v = V2 − 2V1 + V,
+    α = −‖r‖/‖v‖ ≤ −1, and keeps the better of that and V2, never a worse point than V. A cycle costs three
+    steps and usually gains as much as dozens of plain ones. Problems leave the loop when a cycle's relative gain
+    is below ``tol``. Returns V, objective (P,), converged (P,) and the WMMSE steps run."""
+    value = _feasible_objective(slots, V, weight)
+    converged = np.zeros(value.shape, dtype=bool)
+    active = np.arange(len(value))
+    steps = 0
+    for _ in range(max_cycles):
+        if not len(active):
+            break
+        sub, w, V0, v0 = _subset(slots, active), weight[active], V[active], value[active]
+        V1 = _wmmse_step(sub, V0, w)
+        V2 = _wmmse_step(sub, V1, w)
+        r, v = V1 - V0, V2 - 2 * V1 + V0
+        norm_r = np.sqrt(np.sum(r.real**2 + r.imag**2, axis=(-2, -1)))
+        norm_v = np.sqrt(np.sum(v.real**2 + v.imag**2, axis=(-2, -1)))
+        alpha = np.minimum(-norm_r / np.where(norm_v > 0, norm_v, 1.0), -1.0)[:, None, None]
+        V3 = _wmmse_step(sub, _unit_power(V0 - 2 * alpha * r + alpha**2 * v), w)
+        steps += 3
+        f2, f3 = _feasible_objective(sub, V2, w), _feasible_objective(sub, V3, w)
+        candidate = np.where((f3 >= f2)[:, None, None], V3, V2)
+        new = np.maximum(f2, f3)
+        better = new >= v0
+        V[active] = np.where(better[:, None, None], candidate, V0)
+        value[active] = np.maximum(new, v0)
+        done = (new - v0) <= tol * np.maximum(np.abs(v0), 1e-12)
+        converged[active[done]] = True
+        active = active[~done]
+    return V, value, converged, steps
+
+
+def _best_of_starts(slots: _Slots, starts: np.ndarray, weight: np.ndarray, max_cycles: int, tol: float):
+    """Run every start (S, B, N, K) at weights (B,) and keep each slot's best: V (B, N, K), converged (B,) and
+    the WMMSE steps of the longest run."""
+    n_starts, batch = starts.shape[:2]
+    tiled = _Slots(np.tile(slots.a, (n_starts, 1, 1)), np.tile(slots.e, (n_starts, 1)),
+                   np.tile(slots.snr_max, n_starts), None if slots.goal is None else np.tile(slots.goal, n_starts))
+    V, value, converged, steps = _squarem(tiled, starts.reshape((-1,) + starts.shape[2:]).copy(),
+                                          np.tile(weight, n_starts), max_cycles, tol)
+    best = np.argmax(value.reshape(n_starts, batch), axis=0)
+    rows = best * batch + np.arange(batch)
+    return V[rows], converged[rows], steps
+
+
+def _padded(V: np.ndarray, columns: int) -> np.ndarray:
+    """V (..., N, K) with zero columns appended up to ``columns`` (M+N: the sensing block padded)."""
+    out = np.zeros(V.shape[:-1] + (columns,), dtype=complex)
+    out[..., : V.shape[-1]] = V
+    return out
+
+
+def solve_slots(
+    Hc: np.ndarray,
+    hs: np.ndarray,
+    scenario: Scenario,
+    lam: float | np.ndarray = 0.0,
+    snr_target: float | np.ndarray | None = None,
+    max_cycles: int = 100,
+    tol: float = 1e-10,
+    seed: int = 0,
+) -> EngineResult:
+    """Solve the per-slot problem for a batch of slots.
+
+    Hc: complex (B, N, M); hs: complex (B, N); lam: λ ≥ 0, scalar or (B,); snr_target: Γ_b (linear), scalar or
+    (B,), or None. ``seed`` fixes the random starts, so each slot's answer is a function of its own inputs
+    alone, whatever else is in the batch. Never raises
+    on a bad slot: its status says what happened.
+    """
+    s = scenario
+    Hc = np.asarray(Hc, dtype=complex)
+    hs = np.asarray(hs, dtype=complex)
+    batch = Hc.shape[0]
+    lam = np.broadcast_to(np.asarray(lam, dtype=float), (batch,))
+    valid = np.all(np.isfinite(Hc), axis=(-2, -1)) & np.all(np.isfinite(hs), axis=-1) & np.isfinite(lam) & (lam >= 0)
+    target = None if snr_target is None else np.broadcast_to(np.asarray(snr_target, dtype=float), (batch,))
+    if target is not None:
+        valid &= np.isfinite(target)
+    Hc_ok = np.where(valid[:, None, None], Hc, 1.0)
+    hs_ok = np.where(valid[:, None], hs, 1.0)
+    slots = _normalise(Hc_ok, hs_ok, s)
+    starts = _starts(Hc_ok, slots, s, seed)
+    weight = np.where(valid, lam, 0.0) / s.snr_min_lin * slots.snr_max
+    V, converged, iterations = _best_of_starts(slots, starts, weight, max_cycles, tol)
+    status = np.where(converged, "optimal", "max_iter").astype(object)
+
+    V = _padded(V, s.n_antennas + s.n_uavs)
+    if target is not None:
+        goal = np.where(valid, target, 0.0) / slots.snr_max  # as sensing energy
+        infeasible = goal > 1.0
+        short = (_sensing_energy(slots, V) < goal) & ~infeasible
+        if np.any(short):
+            # From every start, and from the unconstrained answer, each moved onto the floor by the repair, the
+            # iteration keeps the SNR target at every step.
+            # Points on the penalty path (more weight on the SNR) add starts near the target's SNR.
+            sub = _subset(slots, short)
+            path = [_best_of_starts(sub, starts[:, short], weight[short] + nu, max_cycles, tol)[0]
+                    for nu in PENALTY_PATH]
+            sub = _Slots(sub.a, sub.e, sub.snr_max, goal[short])
+            floored = np.stack([_repair_energy(sub, V0, sub.goal)
+                                for V0 in (*starts[:, short], V[short][..., : s.n_uavs + 1], *path)])
+            V_short, converged_short, more = _best_of_starts(sub, floored, weight[short], max_cycles, tol)
+            V[short] = _padded(V_short, s.n_antennas + s.n_uavs)
+            status[short] = np.where(converged_short, "optimal", "max_iter")
+            iterations = max(iterations, more)
+        V[infeasible] = _padded(_matched(slots, infeasible, s.n_uavs + 1, s.n_uavs), s.n_antennas + s.n_uavs)
+        status[infeasible] = "infeasible"
+
+    W = np.sqrt(s.p_max_w) * V
+    W[~valid] = 0.0
+    status[~valid] = "invalid_input"
+    rate = np.where(valid, sum_rate(Hc_ok, W, s.noise_uav_w), np.nan)
+    snr = np.where(valid, sensing_snr(hs_ok, W, s.noise_gbs_w, s.sensing_gain_lin), np.nan)
+    return EngineResult(W=W, rate=rate, snr=snr, objective=rate + lam / s.snr_min_lin * snr,
+                        status=status, iterations=iterations)
+
+
+def _subset(slots: _Slots, mask: np.ndarray) -> _Slots:
+    return _Slots(slots.a[mask], slots.e[mask], slots.snr_max[mask], None if slots.goal is None else slots.goal[mask])
+
+
+def _repair_energy(slots: _Slots, V: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Move the least share θ of the power to the matched beam, in a column of its own, so that the sensing
+    energy (linear in θ: (1−θ)E + θ) reaches ``goal`` (B,) ≤ 1. V (B, N, K) → (B, N, K+1) with N ≥ 2."""
+    if V.shape[-2] == 1:  # one antenna: every unit-power V already has all its energy on the target
+        return V
+    energy = _sensing_energy(slots, V)
+    aim = np.minimum(goal * (1 + 1e-12), 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        theta = np.where(energy < aim, (aim - energy) / (1.0 - energy), 0.0)
+    theta = np.clip(np.nan_to_num(theta, nan=1.0), 0.0, 1.0)
+    return np.concatenate([np.sqrt(1 - theta)[:, None, None] * V, np.sqrt(theta)[:, None, None] * slots.e[..., None]],
+                          axis=-1)
+
+
+def _matched(slots: _Slots, mask: np.ndarray, columns: int, m: int) -> np.ndarray:
+    """All power on the matched sensing beam (the first sensing column) for the slots in ``mask``."""
+    V = np.zeros((int(np.sum(mask)), slots.e.shape[-1], columns), dtype=complex)
+    V[:, :, m] = slots.e[mask]
+    return V
