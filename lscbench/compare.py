@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import torch
 from tqdm import tqdm
 
 from lscbench import methods
@@ -63,7 +62,8 @@ class OneLineParser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
-        prog="python -m lscbench.compare", description="Score methods on identical seeded eval episodes."
+        prog="python -m lscbench.compare", description="Score methods on identical seeded eval episodes.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("--methods", default=DEFAULT_METHODS, help="comma-separated method names, or 'all'")
     parser.add_argument("--scenario", default="default", help="preset name (default, paper) or a .toml file")
@@ -72,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="run every value of a field (repeatable: the cross product of all sweeps)")
     parser.add_argument("--profile", default="quick", help=f"training budget: {', '.join(PROFILES)}")
     parser.add_argument("--episodes", type=int, default=16, help="number of eval episodes (>= 1)")
-    parser.add_argument("--runs", type=int, default=None, help="runs per learning method (default: the profile's)")
+    parser.add_argument("--runs", type=int, default=None, help="runs per learning method (None: the profile's)")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the eval episodes (>= 0)")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="local worker processes (>= 1)")
     parser.add_argument("--executor", default="local", help="local (process pool) or ray")
@@ -86,6 +86,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--save-agents", action="store_true",
                         help="write each trained agent to OUT/agents/<method>-run<run>-<scenario_hash>/")
     return parser
+
+
+def _cuda_available() -> bool:
+    import torch  # only when a device other than the CPU is asked for
+
+    return torch.cuda.is_available()
 
 
 def _check_int(name: str, value: int | None, low: int) -> None:
@@ -125,7 +131,7 @@ def plan_comparison(args: argparse.Namespace, out: Path) -> Comparison:
     _check_int("jobs", args.jobs, 1)
     if args.device not in ("cpu", "cuda") and not args.device.startswith("cuda:"):
         raise ConfigError(f"--device: must be cpu, cuda or cuda:N, got {args.device!r}")
-    if args.device != "cpu" and not torch.cuda.is_available():
+    if args.device != "cpu" and not _cuda_available():
         raise ConfigError(f"--device: {args.device} was asked for, but torch sees no CUDA device here; use cpu")
     if args.executor not in EXECUTORS:
         raise ConfigError(f"--executor: must be one of {', '.join(EXECUTORS)}, got {args.executor!r}")
@@ -139,15 +145,25 @@ def plan_comparison(args: argparse.Namespace, out: Path) -> Comparison:
     runs = args.runs or profile.runs
     agents_dir = str(out / "agents") if args.save_agents else None
     units = [
-        Unit(name, run, scenario, args.episodes, args.seed, profile, args.device, agents_dir)
+        Unit(name, run, scenario, args.episodes, args.seed, profile, args.device, agents_dir, block)
         for scenario in scenarios
         for name in names
         for run in range(runs if methods.get(name).learning else 1)  # runs differ only in training seeds
+        for block in episode_blocks(methods.get(name).episodes_per_unit, args.episodes)
     ]
     columns = [scenario.columns() for scenario in scenarios]
     swept = [name for name in columns[0] if len({c[name] for c in columns}) > 1]
     return Comparison(base, dict(sweeps), scenarios, units, dict(dataclasses.asdict(profile), runs=runs), swept,
                       versus)
+
+
+def episode_blocks(size: int | None, n_episodes: int) -> list[tuple[int, int] | None]:
+    """The eval-episode blocks of one (scenario, method, run): [None] (one unit) unless the method splits its
+    episodes into units of ``size`` (harness §3). Blocks depend on the episode count alone, not on --jobs, so
+    that a resumed run finds the units of an uninterrupted one."""
+    if size is None or size >= n_episodes:
+        return [None]
+    return [(first, min(first + size, n_episodes)) for first in range(0, n_episodes, size)]
 
 
 def _parse_versus(text: str, names: list[str]) -> tuple[str, str]:
@@ -247,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
         n_training = sum(comparison.profile["training_episodes"] for u in todo if methods.get(u.method).learning)
         with tqdm(total=n_training, desc="training", unit="ep", file=sys.stderr, disable=not n_training) as tbar, \
-                tqdm(total=len(todo) * args.episodes, desc="episodes", unit="ep", file=sys.stderr) as bar:
+                tqdm(total=sum(u.episode_range[1] - u.episode_range[0] for u in todo), desc="episodes", unit="ep", file=sys.stderr) as bar:
             progress = Progress(on_episode=lambda: bar.update(1), on_training=training_display(tbar))
             for result in execute(todo, args, progress) if todo else ():
                 write_unit(out, result)

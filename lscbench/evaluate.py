@@ -23,7 +23,6 @@ from lscbench.methods.base import CausalMethod, FitContext, Method, Mission, Ora
 from lscbench.profiles import Profile
 from lscbench.record import episode_record
 from lscbench.scenario import Scenario
-from solvers.dpc import dpc_bound
 
 # Method randomness uses spawn-key code 2; episode streams use the split codes 0 and 1.
 METHOD_STREAM = 2
@@ -42,11 +41,26 @@ class Unit:
     device: str = "cpu"
     agents_dir: str | None = None
     """Where a learning method's trained agent is saved (``--save-agents``), in a folder named ``label``."""
+    block: tuple[int, int] | None = None
+    """Eval episodes first … stop−1 only, for a method whose eval episodes are split across units (harness §3);
+    None: all ``n_episodes``."""
+
+    @property
+    def episode_range(self) -> tuple[int, int]:
+        """(first, stop) of the eval episodes this unit plays."""
+        return self.block if self.block is not None else (0, self.n_episodes)
 
     @property
     def label(self) -> str:
-        """``<method>-run<run>-<scenario_hash>``: unique within a comparison, sweeps included."""
-        return f"{self.method}-run{self.run}-{self.scenario.content_hash()}"
+        """``<method>-run<run>-<scenario_hash>`` (``-ep<first>-<last>`` for a block): unique within a
+        comparison, sweeps included."""
+        label = f"{self.method}-run{self.run}-{self.scenario.content_hash()}"
+        return label if self.block is None else f"{label}-ep{self.block[0]}-{self.block[1] - 1}"
+
+    def eval_episodes(self) -> Episodes:
+        """The eval episodes this unit plays, numbered as in the whole comparison."""
+        first, stop = self.episode_range
+        return make_episodes(self.scenario, stop - first, seed=self.seed, split="eval", first=first)
 
     def identity(self) -> dict[str, Any]:
         """Everything that determines this unit's results (not where they go, nor the device)."""
@@ -57,6 +71,7 @@ class Unit:
             "n_episodes": self.n_episodes,
             "seed": self.seed,
             "profile": dataclasses.asdict(self.profile),
+            **({} if self.block is None else {"block": list(self.block)}),
         }
 
     @property
@@ -93,39 +108,52 @@ def score_trajectory(
     ``rate``, ``snr`` (linear), ``power`` (W) and ``bound``, the DPC sum capacity on this trajectory, each (T,).
     ``bf_efficiency`` = sum_rate / Σ_t bound(t) (methods.md §2).
     """
+    from solvers.dpc import dpc_bound  # cvxpy loads when the first episode is scored
+
     record, per_slot = episode_record(scenario, positions, W, episodes.target[row], episodes.uav_end[row])
     per_slot["bound"] = dpc_bound(positions[:-1], scenario)
     record["bf_efficiency"] = float(record["sum_rate"] / np.sum(per_slot["bound"]))
     return record, per_slot
 
 
+# Solver statuses that are not warnings: a solved slot, and an SNR target out of reach (the method says so).
+QUIET_STATUSES = ("optimal", "infeasible")
+
+
+def solver_warnings(statuses: list[str | None]) -> int:
+    """Slots whose solver reported something other than a clean solve (e.g. ``optimal_inaccurate``)."""
+    return sum(status is not None and status not in QUIET_STATUSES for status in statuses)
+
+
 def rollout_causal(
     method: CausalMethod, scenario: Scenario, episodes: Episodes, row: int, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray, float]:
+) -> tuple[np.ndarray, np.ndarray, float, list[str | None]]:
     """Drive a causal method through one episode with the shared dynamics.
 
-    Returns positions (T+1, M, 2), W (T, N, M+N) and the mean milliseconds per slot decision.
+    Returns positions (T+1, M, 2), W (T, N, M+N), the mean milliseconds per slot decision and each slot's solver
+    status (None for methods without a solver).
     """
     env = BatchEnv(scenario, episodes.select([row]), constrained=method.constrained)
     env.reset()
     policy = method.start_episode(scenario, Mission(episodes.uav_start[row], episodes.uav_end[row]), rng)
-    decide_s = 0.0
+    decide_s, statuses = 0.0, []
     for t in range(scenario.n_slots):
         Hc, hs, u = env.current_state()
         tic = time.perf_counter()
         decision = policy.decide(SlotState(t, Hc[0], hs[0], u[0]))
         decide_s += time.perf_counter() - tic
+        statuses.append(decision.solver_status)
         W = _checked_array("W", decision.W, (scenario.n_antennas, scenario.n_uavs + scenario.n_antennas))
         headings = decision.headings
         if headings is not None:
             headings = _checked_array("headings", headings, (scenario.n_uavs,))[None]
         env.step_decoded(W[None], headings)
-    return env.positions[0], env.W[0], 1e3 * decide_s / scenario.n_slots
+    return env.positions[0], env.W[0], 1e3 * decide_s / scenario.n_slots, statuses
 
 
 def rollout_oracle(
     method: OracleMethod, scenario: Scenario, episodes: Episodes, row: int, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray, float]:
+) -> tuple[np.ndarray, np.ndarray, float, list[str | None]]:
     """Ask the oracle for its plan of one episode; the decision time is the planning time per slot."""
     s = scenario
     tic = time.perf_counter()
@@ -135,7 +163,10 @@ def rollout_oracle(
     W = _checked_array("W", plan.W, (s.n_slots, s.n_antennas, s.n_uavs + s.n_antennas))
     if not np.allclose(positions[0], episodes.uav_start[row], rtol=0, atol=1e-9):
         raise ValueError("plan positions[0] must be the UAV starts u^I")
-    return positions, W, 1e3 * elapsed / s.n_slots
+    statuses = list(plan.solver_status) if plan.solver_status is not None else [None] * s.n_slots
+    if len(statuses) != s.n_slots:
+        raise ValueError(f"method returned {len(statuses)} solver statuses, expected {s.n_slots}")
+    return positions, W, 1e3 * elapsed / s.n_slots, statuses
 
 
 def _checked_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -148,10 +179,12 @@ def _checked_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
 
 
 def slot_rows(
-    keys: dict[str, Any], positions: np.ndarray, target: np.ndarray, per_slot: dict[str, np.ndarray]
+    keys: dict[str, Any], positions: np.ndarray, target: np.ndarray, per_slot: dict[str, np.ndarray],
+    statuses: list[str | None],
 ) -> list[dict[str, Any]]:
-    """Rows of slots.parquet for one episode: slots 0 … T−1 with rate, snr, power, u(t) and q(t); a last row,
-    slot T, carries only the final positions (its per-slot values are NaN)."""
+    """Rows of slots.parquet for one episode: slots 0 … T−1 with rate, snr, power, u(t), q(t) and the method's
+    solver status ("" without a solver); a last row, slot T, carries only the final positions (its per-slot
+    values are NaN)."""
     T, M = positions.shape[0] - 1, positions.shape[1]
     rows = []
     for t in range(T + 1):
@@ -161,6 +194,7 @@ def slot_rows(
         for m in range(M):
             row[f"u{m}_x"], row[f"u{m}_y"] = float(positions[t, m, 0]), float(positions[t, m, 1])
         row["target_x"], row["target_y"], row["target_z"] = (float(c) for c in target[t])
+        row["solver_status"] = (statuses[t] or "") if t < T else ""
         rows.append(row)
     return rows
 
@@ -180,7 +214,7 @@ def episode_keys(unit: Unit, method: Method, episodes: Episodes, row: int) -> di
 
 def crashed_unit(unit: Unit, trace: str) -> UnitResult:
     """The result of a unit whose worker died: every episode row failed, and the traceback kept."""
-    episodes = make_episodes(unit.scenario, unit.n_episodes, seed=unit.seed, split="eval")
+    episodes = unit.eval_episodes()
     method = methods.get(unit.method)
     result = UnitResult(unit, errors=[{"method": unit.method, "run": unit.run, "stage": "worker", "traceback": trace}])
     for row in range(len(episodes)):
@@ -201,7 +235,7 @@ def run_unit(
     """
     result = UnitResult(unit)
     s = unit.scenario
-    episodes = make_episodes(s, unit.n_episodes, seed=unit.seed, split="eval")
+    episodes = unit.eval_episodes()
     method: Method = methods.get(unit.method)
     fit_error = None
     tic = time.perf_counter()
@@ -226,9 +260,10 @@ def run_unit(
                 raise RuntimeError("fit failed; see the unit's fit error")
             rng = method_rng(unit.seed, unit.run, int(episodes.index[row]))
             rollout = rollout_oracle if isinstance(method, OracleMethod) else rollout_causal
-            positions, W, decide_ms = rollout(method, s, episodes, row, rng)
+            positions, W, decide_ms, statuses = rollout(method, s, episodes, row, rng)
             record, per_slot = score_trajectory(s, episodes, row, positions, W)
-            result.slots.extend(slot_rows(keys, positions, episodes.target[row], per_slot))
+            record["solver_warnings"] = solver_warnings(statuses)
+            result.slots.extend(slot_rows(keys, positions, episodes.target[row], per_slot, statuses))
             status = "ok"
         except Exception:
             if fit_error is None:
@@ -250,5 +285,5 @@ def failed_record() -> dict[str, Any]:
     return {
         "sum_rate": nan, "mean_rate": nan, "sensing_snr_db": nan, "min_slot_snr_db": nan, "bf_efficiency": nan,
         "mission_ok": False, "n_collisions": -1, "power_ok": False, "speed_ok": False,
-        "sensing_ok": False, "feasible": False,
+        "sensing_ok": False, "feasible": False, "solver_warnings": 0,
     }

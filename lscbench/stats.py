@@ -129,7 +129,8 @@ def summary_table(
     Columns: mean and IQM of sum_rate over runs × episodes with the IQM's bootstrap interval
     (``iqm_interval``), the normalised score (sum_rate − random) / (sca − random) of the scenario when both ran,
     mean bf_efficiency and sensing_snr_db, the percentage of episodes meeting each constraint (collision-free
-    included) and all of them, median decide_ms, total training seconds, and the count of failed episodes.
+    included) and all of them, median decide_ms, total training seconds, the count of failed episodes, and of slots whose solver reported
+    a warning (``solver_warnings``).
     """
     rows = []
     for (scenario_hash, method), group in episodes.groupby(["scenario_hash", "method"], sort=False):
@@ -153,6 +154,8 @@ def summary_table(
         row["decide_ms_median"] = ok["decide_ms"].median()
         row["train_s"] = train_s.get((scenario_hash, method), 0.0)
         row["errors"] = int((group["status"] != "ok").sum())
+        if "solver_warnings" in group:  # slots whose solver said "inaccurate" or failed (older results lack it)
+            row["solver_warnings"] = int(group["solver_warnings"].sum())
         row["_scenario"], row["_method"] = scenario_hash, method
         rows.append(row)
     table = pd.DataFrame(rows)

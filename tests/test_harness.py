@@ -112,7 +112,9 @@ def test_a_sweep_shares_the_target_paths_and_labels_every_row(tmp_path):
 
 # ---- fault isolation and resume ------------------------------------------------------------------------
 def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path):
-    args = ["--methods", "random,straight-zf,deeplsc", "--profile", "smoke", "--episodes", "2", "--jobs", "1",
+    # sca splits its episodes into one unit each (harness §3): 2 scenarios x (random, straight-zf, deeplsc, and
+    # sca's 2 blocks) = 10 units.
+    args = ["--methods", "random,straight-zf,deeplsc,sca", "--profile", "smoke", "--episodes", "2", "--jobs", "1",
             "--sweep", "sensing_gain_db=72,66", *SMALL]
     reference = tmp_path / "uninterrupted"
     assert compare.main([*args, "--out", str(reference)]) == 0
@@ -129,7 +131,7 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     done = [p for p in units.iterdir() if not p.name.startswith(".")]
-    assert 1 <= len(done) < 6, "the kill should land between the first and the last unit"
+    assert 1 <= len(done) < 10, "the kill should land between the first and the last unit"
     assert not (out / "episodes.parquet").exists()
     (units / f".{done[0].name}.abc.tmp").mkdir(exist_ok=True)  # as a kill during a unit's write leaves it
 
@@ -143,6 +145,15 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path):
     for name in ("slots", "curves"):
         pd.testing.assert_frame_equal(pd.read_parquet(out / f"{name}.parquet"),
                                       pd.read_parquet(reference / f"{name}.parquet"))
+    assert len(list(units.glob("sca-run0-*-ep1-1-*"))) == 2  # one block unit per scenario for episode 1
+
+
+def test_episode_blocks_cover_every_episode_once():
+    assert compare.episode_blocks(None, 16) == [None]
+    assert compare.episode_blocks(4, 4) == [None]
+    blocks = compare.episode_blocks(3, 7)
+    assert blocks == [(0, 3), (3, 6), (6, 7)]
+    assert [e for first, stop in blocks for e in range(first, stop)] == list(range(7))
 
 
 class FailingFit(methods.CausalMethod):
