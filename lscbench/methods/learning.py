@@ -7,14 +7,18 @@ evaluation is the noise-free actor, its hidden state carried over the episode.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from lscbench.agents import SCHEMES, Agent, AgentConfig, GreedyPolicy, train_agent
+from lscbench.agents.config import SCHEMES, AgentConfig
 from lscbench.episodes import make_episodes
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
 from lscbench.methods.registry import register
 from lscbench.scenario import Scenario
+
+if TYPE_CHECKING:
+    from lscbench.agents import Agent, GreedyPolicy
 
 
 class LearningMethod(CausalMethod):
@@ -30,6 +34,8 @@ class LearningMethod(CausalMethod):
         return SCHEMES[cls.name]
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
+        from lscbench.agents import train_agent  # torch loads here, not when the methods are listed
+
         episodes = make_episodes(scenario, context.training_episodes, seed=context.seed, split="train")
         self.agent, records = train_agent(scenario, self.config(), episodes, context.seed, context.device,
                                           context.on_training_episode)
