@@ -1,4 +1,4 @@
-"""``python -m lscbench.bench env|solvers|train|jobs``: speed benchmarks.
+"""``python -m lscbench.bench env|solvers|engine|train|jobs``: speed benchmarks and the engine's certification.
 
 They print their figures and the machine they ran on.
 
@@ -94,7 +94,88 @@ def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str
         oracle.plan(s, episodes.select([i]), np.random.default_rng(i))
         walls.append(time.perf_counter() - tic)
     if walls:
-        lines.append(f"sca episode (median of {n_episodes}, T={s.n_slots}): {np.median(walls):.1f} s   (target <= 60 s)")
+        lines.append(f"sca episode (median of {n_episodes}, T={s.n_slots}): {np.median(walls):.1f} s   (target <= 15 s)")
+    return lines
+
+
+ENGINE_LAMBDAS = (0.0, 0.5, 1.0, 2.0)
+
+
+def engine_sample(scenario: Scenario, n_slots: int, seed: int = 0):
+    """A fixed sample of ``n_slots`` slots from straight flights of train episodes: Hc (n, N, M), hs (n, N), and
+    per-slot SNR targets (n,) drawn uniformly in [5 %, 80 %] of each slot's largest SNR."""
+    from lscbench.episodes import straight_flight_channels
+    from lscbench.signal import max_sensing_snr
+
+    s = scenario
+    rng = np.random.default_rng(seed)
+    episodes = make_episodes(s, max(1, -(-n_slots // 4)), seed=seed, split="train")
+    Hc, hs = straight_flight_channels(s, episodes)
+    picks = [(i, t) for i in range(len(episodes)) for t in rng.choice(s.n_slots, 4, replace=False)][:n_slots]
+    Hc = np.array([Hc[i, t] for i, t in picks])
+    hs = np.array([hs[i, t] for i, t in picks])
+    targets = rng.uniform(0.05, 0.8, len(picks)) * max_sensing_snr(hs, s.p_max_w, s.noise_gbs_w, s.sensing_gain_lin)
+    return Hc, hs, targets
+
+
+def bench_engine(scenario: Scenario, n_slots: int) -> list[str]:
+    """Certify the fast engine against SDR/SCA (methods.md §3) on ``n_slots`` train slots at each λ of
+    ``ENGINE_LAMBDAS`` and with per-slot SNR targets at λ = 0: the ratio engine/SCA of the per-slot objective,
+    who wins by more than 0.1 %, the time per slot of each, and, where SCA loses, whether more SCA iterations or
+    an SCA start at the engine's point close the gap."""
+    from solvers.engine import solve_slots
+    from solvers.sca import solve_slot
+
+    s = scenario
+    Hc, hs, targets = engine_sample(s, n_slots)
+    cases = [(lam, None) for lam in ENGINE_LAMBDAS] + [(0.0, targets)]
+    solve_slot(Hc[0], hs[0], s)  # compile
+    ratios, losses = [], []
+    engine_s, sca_s = {"lambda": 0.0, "target": 0.0}, {"lambda": 0.0, "target": 0.0}
+    for lam, target in cases:
+        kind = "lambda" if target is None else "target"
+        tic = time.perf_counter()
+        fast = solve_slots(Hc, hs, s, lam=lam, snr_target=target)
+        engine_s[kind] += time.perf_counter() - tic
+        for b in range(len(Hc)):
+            goal = None if target is None else float(target[b])
+            tic = time.perf_counter()
+            ref = solve_slot(Hc[b], hs[b], s, lam=lam, snr_target=goal)
+            sca_s[kind] += time.perf_counter() - tic
+            if goal is not None and fast.snr[b] < goal * (1 - 1e-9):
+                raise AssertionError(f"the engine missed the SNR target of slot {b}")
+            ratios.append(fast.objective[b] / ref.objective)
+            if fast.objective[b] > ref.objective * 1.001:
+                losses.append((b, lam, goal, ref.objective, fast))
+    ratios = np.array(ratios)
+    n = len(ratios)
+    q = np.quantile(ratios, [0.0, 0.01, 0.5, 0.99, 1.0])
+    lines = [
+        f"slots: {len(Hc)} train slots x ({len(ENGINE_LAMBDAS)} lambdas {list(ENGINE_LAMBDAS)} + per-slot targets) "
+        f"= {n} problems",
+        "engine/SCA objective: min {:.4f}, 1 % {:.4f}, median {:.6f}, 99 % {:.4f}, max {:.4f}".format(*q),
+        f"engine wins by > 0.1 %: {np.mean(ratios > 1.001):.1%} of problems; SCA wins by > 0.1 %: "
+        f"{np.mean(ratios < 1 / 1.001):.1%}; within 0.1 % or better: {np.mean(ratios >= 1 / 1.001):.1%}"
+        "   (target >= 99 %)",
+    ]
+    counts = {"lambda": len(ENGINE_LAMBDAS) * len(Hc), "target": len(Hc)}
+    for kind, label in (("lambda", "lambda problems"), ("target", "target problems")):
+        lines.append(f"per slot, {label}: engine {1e3 * engine_s[kind] / counts[kind]:.2f} ms (batched), SCA "
+                     f"{1e3 * sca_s[kind] / counts[kind]:.0f} ms; speed-up {sca_s[kind] / engine_s[kind]:.0f}x")
+    total_engine, total_sca = sum(engine_s.values()), sum(sca_s.values())
+    lines.append(f"per slot, all: engine {1e3 * total_engine / n:.2f} ms, SCA {1e3 * total_sca / n:.0f} ms; speed-up "
+                 f"{total_sca / total_engine:.0f}x   (target >= 50x)")
+    longer = from_engine = 0
+    for b, lam, goal, ref_objective, fast in losses:
+        more = solve_slot(Hc[b], hs[b], s, lam=lam, snr_target=goal, max_iter=300, tol=1e-9)
+        longer += more.objective >= fast.objective[b] / 1.001
+        polished = solve_slot(Hc[b], hs[b], s, lam=lam, snr_target=goal, start=fast.W[b], max_iter=300, tol=1e-9)
+        from_engine += polished.objective >= fast.objective[b] * (1 - 1e-9)
+    if losses:
+        lines.append(
+            f"where SCA loses ({len(losses)} problems): 300 iterations at tol 1e-9 from its RZF start reach the "
+            f"engine in {longer}; SCA started at the engine's point keeps or beats it in {from_engine}"
+        )
     return lines
 
 
@@ -218,11 +299,13 @@ def unit_seconds(out: Path, episodes: pd.DataFrame) -> dict[str, float]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lscbench.bench", description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["env", "solvers", "train", "jobs"], help="which benchmark")
+    parser.add_argument("what", choices=["env", "solvers", "engine", "train", "jobs"], help="which benchmark")
     parser.add_argument("--scenario", default="default")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a field")
     parser.add_argument("--repeats", type=int, default=3, help="env: best of this many timings")
     parser.add_argument("--slots", type=int, default=40, help="solvers: slots timed")
+    parser.add_argument("--engine-slots", type=int, default=60,
+                        help="engine: train slots sampled (each solved at 4 lambdas and with a target)")
     parser.add_argument("--sca-episodes", type=int, default=2, help="solvers: sca episodes timed")
     parser.add_argument("--train-episodes", type=int, default=3, help="train: episodes timed at each omega")
     parser.add_argument("--eval-episodes", type=int, default=2, help="jobs: eval episodes of the comparison")
@@ -233,6 +316,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"scenario: {args.scenario} (N={scenario.n_antennas}, M={scenario.n_uavs}, T={scenario.n_slots})")
     if args.what == "solvers":
         for line in bench_solvers(scenario, args.slots, args.sca_episodes):
+            print(line, flush=True)
+        return 0
+    if args.what == "engine":
+        for line in bench_engine(scenario, args.engine_slots):
             print(line, flush=True)
         return 0
     if args.what == "jobs":
