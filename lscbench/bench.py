@@ -289,12 +289,17 @@ def bench_jobs(scenario_args: list[str], episodes: int, jobs: tuple[int, ...] = 
 
 
 def unit_seconds(out: Path, episodes: pd.DataFrame) -> dict[str, float]:
-    """Seconds per method of one comparison's units: fit time plus the eval episodes' wall time."""
-    seconds = episodes.groupby("method", sort=False)["wall_s"].sum().to_dict()
+    """Seconds per unit of one comparison (a method, or a method's block ``method[e]`` of episode e): fit time
+    plus the eval episodes' wall time."""
+    seconds = {}
     for record in (out / UNITS).glob("*/unit.json"):
-        stored = json.loads(record.read_text())
-        seconds[stored["unit"]["method"]] += stored["train_s"]
-    return seconds
+        unit = json.loads(record.read_text())
+        identity = unit["unit"]
+        first, stop = identity.get("block", (0, identity["n_episodes"]))
+        rows = episodes[(episodes["method"] == identity["method"]) & episodes["episode"].between(first, stop - 1)]
+        name = identity["method"] + (f"[{first}]" if "block" in identity else "")
+        seconds[name] = unit["train_s"] + float(rows["wall_s"].sum())
+    return dict(sorted(seconds.items()))
 
 
 def main(argv: list[str] | None = None) -> int:

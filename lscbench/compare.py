@@ -248,7 +248,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     units = comparison.units
-    todo = [u for u in units if not (args.resume and finished(out, u))]
+    # Whole units first, episode blocks last, so that the small blocks fill the workers' gaps at the end.
+    todo = sorted((u for u in units if not (args.resume and finished(out, u))), key=lambda u: u.block is not None)
 
     with contextlib.ExitStack() as stack:
         if args.executor == "ray" and todo:
@@ -263,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
         n_training = sum(comparison.profile["training_episodes"] for u in todo if methods.get(u.method).learning)
         with tqdm(total=n_training, desc="training", unit="ep", file=sys.stderr, disable=not n_training) as tbar, \
-                tqdm(total=sum(u.episode_range[1] - u.episode_range[0] for u in todo), desc="episodes", unit="ep", file=sys.stderr) as bar:
+                tqdm(total=sum(u.episode_range[1] - u.episode_range[0] for u in todo), desc="episodes", unit="ep",
+                     file=sys.stderr) as bar:
             progress = Progress(on_episode=lambda: bar.update(1), on_training=training_display(tbar))
             for result in execute(todo, args, progress) if todo else ():
                 write_unit(out, result)
@@ -277,6 +279,9 @@ def main(argv: list[str] | None = None) -> int:
     lines = versus_lines(episodes, comparison, boot)
     if lines:
         summary += "\n" + "\n".join(lines) + "\n"
+    wall_s = (datetime.now(timezone.utc) - started).total_seconds()
+    summary += f"\nwall time: {wall_s / 60:.1f} min ({wall_s:.0f} s) on {os.cpu_count()} CPUs, --jobs {args.jobs}"
+    summary += f", {len(todo)} of {len(units)} units run here.\n"
 
     for name, frame in tables.items():
         if len(frame):
@@ -299,6 +304,7 @@ def main(argv: list[str] | None = None) -> int:
             "machine": machine(),
             "started": started.isoformat(),
             "finished": datetime.now(timezone.utc).isoformat(),
+            "wall_s": wall_s,
             "resumed_units": [u.key for u in units if u not in todo],
             "fitted": fitted,
             "errors": errors,

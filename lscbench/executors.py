@@ -9,6 +9,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import queue
+import sys
 import traceback
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -41,9 +42,11 @@ def _run_reporting(unit: Unit, events) -> UnitResult:
 
 
 def _limit_threads(threads: int) -> None:
-    import torch
-
-    torch.set_num_threads(threads)
+    """Torch's intra-op threads: torch reads OMP_NUM_THREADS when it loads, so a worker whose units never train
+    never pays for loading it; a worker that already has it (a reused Ray worker) is told directly."""
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(threads)
 
 
 def run_local(units: list[Unit], jobs: int, progress: Progress = Progress()) -> Iterator[UnitResult]:

@@ -241,15 +241,15 @@ def polish(Hc: np.ndarray, hs: np.ndarray, W: np.ndarray, scenario: Scenario, ma
     (methods.md §3): maximise R(t) subject to SNR(t) ≥ the engine's SNR(t) in that slot.
 
     So neither a slot's rate nor its SNR can fall, whatever the sensing requirement and λ were: a polished beam
-    is kept only when both hold exactly, else the engine's beam stays. The target is raised by 1e−7 relative so
-    that the solver's tolerance cannot take the SNR below the engine's.
+    is kept only when both hold exactly (the solver's tolerance can leave the SNR a hair below the target), else
+    the engine's beam stays. The start is feasible, so SCA stops after one iteration when it gains nothing.
     """
     s = scenario
     rate = sum_rate(Hc, W, s.noise_uav_w)
     snr = sensing_snr(hs, W, s.noise_gbs_w, s.sensing_gain_lin)
     out, statuses, polished = W.copy(), [], np.zeros(len(W), dtype=bool)
     for t in range(len(W)):
-        result = solve_slot(Hc[t], hs[t], s, lam=0.0, snr_target=snr[t] * (1 + 1e-7), start=W[t], max_iter=max_iter)
+        result = solve_slot(Hc[t], hs[t], s, lam=0.0, snr_target=snr[t], start=W[t], max_iter=max_iter)
         statuses.append(result.status)
         if result.status in OK_STATUSES and result.rate >= rate[t] and result.snr >= snr[t]:
             out[t], polished[t] = result.W, True

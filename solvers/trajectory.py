@@ -42,24 +42,19 @@ def symbolic_sum_rate(u, W_re, W_im, scenario: Scenario):
     The same physics as lscbench.channel and lscbench.signal, written with real arithmetic for CasADi.
     """
     s = scenario
-    n, k_total = W_re.shape
+    n = W_re.shape[0]
+    antenna = ca.DM(np.arange(n))
     bx, by = s.gbs_xy
     rate = 0
     for m, (x, y) in enumerate(u):
         d2 = (x - bx) ** 2 + (y - by) ** 2 + s.uav_altitude**2
         d = ca.sqrt(d2)
-        amplitude = ca.sqrt(path_gain(d, s))
         theta = 2 * np.pi * s.antenna_spacing * s.uav_altitude / d
-        phasors = [(ca.cos(theta * a), ca.sin(theta * a)) for a in range(n)]
-        gains = []
-        for k in range(k_total):
-            re = 0
-            im = 0
-            for a, (c, sn) in enumerate(phasors):
-                re += c * W_re[a, k] - sn * W_im[a, k]
-                im += c * W_im[a, k] + sn * W_re[a, k]
-            gains.append(amplitude**2 * (re**2 + im**2))
-        received = ca.sum1(ca.vertcat(*gains))
+        cos, sin = ca.cos(theta * antenna), ca.sin(theta * antenna)  # (N, 1): the steering vector
+        re = ca.mtimes(cos.T, W_re) - ca.mtimes(sin.T, W_im)  # (1, K): h_m^T w_k / amplitude
+        im = ca.mtimes(cos.T, W_im) + ca.mtimes(sin.T, W_re)
+        gains = path_gain(d, s) * (re**2 + im**2)
+        received = ca.sum2(gains)
         rate += (ca.log(1 + received) - ca.log(1 + received - gains[m])) / np.log(2)
     return rate
 
