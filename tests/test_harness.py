@@ -179,7 +179,7 @@ def test_a_failing_unit_is_recorded_the_others_go_on_and_resume_retries_it(tmp_p
 
 def test_ray_executor_gives_the_local_episodes(tmp_path):
     ray = pytest.importorskip("ray")  # the lscbench[cluster] extra; CI installs it
-    args = ["--methods", "random,straight-zf,deeplsc", "--profile", "smoke", "--episodes", "2", *SMALL]
+    args = ["--methods", "random,straight-zf,deeplsc,sca", "--profile", "smoke", "--episodes", "2", *SMALL]
     # One worker per CPU gives every local worker one torch thread, as a Ray task has.
     assert compare.main([*args, "--jobs", str(os.cpu_count()), "--out", str(tmp_path / "local")]) == 0
     out = tmp_path / "ray"
@@ -193,7 +193,8 @@ def test_ray_executor_gives_the_local_episodes(tmp_path):
         assert compare.main([*args, "--executor", "ray", "--out", str(out), "--resume"]) == 0
     finally:
         ray.shutdown()
-    assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 2 and redone.is_dir()
+    # random, straight-zf and sca's two episode blocks were kept; deeplsc ran again.
+    assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 4 and redone.is_dir()
     pd.testing.assert_frame_equal(episodes_of(out), episodes_of(tmp_path / "local"))
     pd.testing.assert_frame_equal(pd.read_parquet(out / "curves.parquet"),
                                   pd.read_parquet(tmp_path / "local" / "curves.parquet"))
