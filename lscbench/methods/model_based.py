@@ -97,9 +97,10 @@ class StraightZF(CausalMethod):
         s = scenario
         episodes = make_episodes(s, context.training_episodes, seed=context.seed, split="train")
         Hc, hs = straight_flight_channels(s, episodes)
-        # SNR is linear in ρ: SNR(ρ) = (1−ρ)·a + ρ·b, per slot. The null-space beam can sense less than the
-        # communication beams leak (b < a), so SNR may fall with ρ: each episode meets the requirement on an
-        # interval of ρ, and the fit counts coverage on those intervals.
+        # SNR is linear in ρ: SNR(ρ) = (1−ρ)·a + ρ·b, per slot. The null-space beam of methods.md §2 can sense
+        # less than the communication beams leak (b < a: the target lies nearly in the UAVs' span), so SNR may
+        # fall with ρ and "the smallest share that meets it" is no threshold: each episode meets the requirement
+        # on an interval of ρ, and the fit counts coverage on those intervals.
         snr = lambda share: sensing_snr(hs, zf_share_beams(Hc, hs, s, share), s.noise_gbs_w, s.sensing_gain_lin)  # noqa: E731
         a, b = snr(0.0), snr(1.0)
         if s.sensing_constraint == "average":
