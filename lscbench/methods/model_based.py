@@ -185,12 +185,13 @@ class _SCAPolicy:
 @register
 class SCAOracle(OracleMethod):
     """The oracle: knows the target's path, and alternates per-slot beams at the episode-exact λ (the engine)
-    and a CasADi trajectory step, from straight flights or, where those collide, from collision-free starts,
-    keeping a step only when the episode objective improves; the final beams are polished by SDR/SCA."""
+    and a CasADi trajectory step (under those beams and under RZF beams), from straight flights or, where those
+    collide, from a collision-free start, keeping a step only when the episode objective improves; the final
+    beams are polished by SDR/SCA."""
 
     name = "sca"
     episodes_per_unit = 1
-    max_rounds = 4
+    max_rounds = 8
     rel_improvement = 1e-3
 
     def plan(self, scenario: Scenario, episode: Episodes, rng: np.random.Generator) -> Plan:
@@ -214,14 +215,22 @@ class SCAOracle(OracleMethod):
                 break
         score, positions, beams = best
         for _ in range(self.max_rounds):
-            moved = nlp.solve(beams.W[0], target, positions)
-            # IPOPT's status is advisory: a step counts when its positions pass the harness's own checks.
-            if not (np.all(np.isfinite(moved.positions)) and speed_met(moved.positions, s.uav_speed)):
+            # Beams optimised for the current positions hold the UAVs near them (with fixed beams the rate falls as
+            # a UAV leaves its beam), so the NLP also moves under the RZF beams of the same positions, which pull
+            # differently; each move is scored with the old beams and with beams refitted on it.
+            rzf = zf_share_beams(uav_channels(positions[:-1], s), hs, s, 0.0)
+            candidates = []
+            for W in (beams.W[0], rzf):
+                moved = nlp.solve(W, target, positions)
+                # IPOPT's status is advisory: a move counts when its positions pass the harness's own checks.
+                if not (np.all(np.isfinite(moved.positions)) and speed_met(moved.positions, s.uav_speed)):
+                    continue
+                # The SNR does not depend on the UAVs, so the old beams still meet the requirement on the new path.
+                candidates.append((self._score(moved.positions, beams.W[0], target, hs, s), moved.positions, beams))
+                refit = self._beams(moved.positions, hs, s, hint=beams.lam)
+                candidates.append((self._score(moved.positions, refit.W[0], target, hs, s), moved.positions, refit))
+            if not candidates:
                 break
-            # The SNR does not depend on the UAVs, so the old beams still meet the requirement on the new path.
-            candidates = [(self._score(moved.positions, beams.W[0], target, hs, s), moved.positions, beams)]
-            refit = self._beams(moved.positions, hs, s, hint=beams.lam)
-            candidates.append((self._score(moved.positions, refit.W[0], target, hs, s), moved.positions, refit))
             best_score, best_positions, best_beams = max(candidates, key=lambda c: c[0])
             if best_score <= score:
                 break
