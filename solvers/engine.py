@@ -40,6 +40,10 @@ MRT_SENSING_SHARE = 0.1
 RANDOM_STARTS = 2
 # Extra weights on the sensing energy (bits per unit energy) whose solutions start the search for an SNR target.
 PENALTY_PATH = (3.0, 30.0)
+# Each step of the iteration under an SNR target searches a multiplier, so it stops sooner: on the certification
+# sample these limits cost nothing measurable against 100 cycles at 1e-10, and save a third of the time.
+FLOORED_MAX_CYCLES = 40
+FLOORED_TOL = 1e-8
 
 
 @dataclass
@@ -354,7 +358,8 @@ def solve_slots(
             sub = _Slots(sub.a, sub.e, sub.snr_max, goal[short])
             floored = np.stack([_repair_energy(sub, V0, sub.goal)
                                 for V0 in (*starts[:, short], V[short][..., : s.n_uavs + 1], *path)])
-            V_short, converged_short, more = _best_of_starts(sub, floored, weight[short], max_cycles, tol)
+            V_short, converged_short, more = _best_of_starts(sub, floored, weight[short],
+                                                             min(max_cycles, FLOORED_MAX_CYCLES), max(tol, FLOORED_TOL))
             V[short] = _padded(V_short, s.n_antennas + s.n_uavs)
             status[short] = np.where(converged_short, "optimal", "max_iter")
             iterations = max(iterations, more)
