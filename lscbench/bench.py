@@ -94,7 +94,8 @@ def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str
         oracle.plan(s, episodes.select([i]), np.random.default_rng(i))
         walls.append(time.perf_counter() - tic)
     if walls:
-        lines.append(f"sca episode (median of {n_episodes}, T={s.n_slots}): {np.median(walls):.1f} s   (target <= 15 s)")
+        lines.append(f"sca episode (median of {n_episodes}, T={s.n_slots}): {np.median(walls):.1f} s"
+                     "   (target <= 15 s)")
     return lines
 
 

@@ -129,8 +129,8 @@ def summary_table(
     Columns: mean and IQM of sum_rate over runs × episodes with the IQM's bootstrap interval
     (``iqm_interval``), the normalised score (sum_rate − random) / (sca − random) of the scenario when both ran,
     mean bf_efficiency and sensing_snr_db, the percentage of episodes meeting each constraint (collision-free
-    included) and all of them, median decide_ms, total training seconds, the count of failed episodes, and of slots whose solver reported
-    a warning (``solver_warnings``).
+    included) and all of them, median decide_ms, total training seconds, the count of failed episodes, and of
+    slots whose solver reported a warning (``solver_warnings``).
     """
     rows = []
     for (scenario_hash, method), group in episodes.groupby(["scenario_hash", "method"], sort=False):

@@ -58,11 +58,11 @@ class EngineResult:
     objective: np.ndarray
     """(B,) R + λ·SNR/Γ_min of W."""
     status: np.ndarray
-    """(B,) ``optimal`` (converged), ``max_iter`` (not converged), ``infeasible`` (the SNR target exceeds what any W reaches;
-    W is then the matched sensing beam, the closest one can come) or ``invalid_input`` (non-finite channels;
-    W = 0 and NaN values)."""
+    """(B,) ``optimal`` (converged), ``max_iter`` (not converged), ``infeasible`` (the SNR target exceeds what
+    any W reaches; W is then the matched sensing beam, the closest one can come) or ``invalid_input``
+    (non-finite channels or λ < 0; W = 0 and NaN values)."""
     iterations: int
-    """WMMSE iterations of the longest-running start."""
+    """WMMSE steps of the longest-running start."""
 
 
 @dataclass(frozen=True)
@@ -87,19 +87,15 @@ def _normalise(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario) -> _Slots:
 
 
 def _sensing_energy(slots: _Slots, V: np.ndarray) -> np.ndarray:
-    """Σ_k |e^H v_k|² = SNR / snr_max for normalised V (..., N, K) → (...)."""
-    proj = np.einsum("...n,...nk->...k", np.conj(slots.e), V)
-    return np.sum(proj.real**2 + proj.imag**2, axis=-1)
+    """Σ_k |e^H v_k|² = SNR / snr_max for normalised V (..., N, K) → (...): lscbench.signal's SNR for the unit
+    channel conj(e), unit gain and unit noise."""
+    return sensing_snr(np.conj(slots.e), V, 1.0, 1.0)
 
 
 def _rates(slots: _Slots, V: np.ndarray) -> np.ndarray:
-    """Σ_m log2(1 + SINR_m) for normalised V (..., N, K) → (...)."""
-    m = slots.a.shape[-2]
-    G = slots.a @ V
-    P = G.real**2 + G.imag**2
-    signal = np.diagonal(P[..., :m], axis1=-2, axis2=-1)
-    total = np.sum(P, axis=-1) + 1.0
-    return np.sum(np.log2(total) - np.log2(total - signal), axis=-1)
+    """Σ_m log2(1 + SINR_m) for normalised V (..., N, K) → (...): lscbench.signal's sum-rate for the channels
+    a_m at unit noise."""
+    return sum_rate(np.swapaxes(slots.a, -1, -2), V, 1.0)
 
 
 def _objective(slots: _Slots, V: np.ndarray, weight: np.ndarray) -> np.ndarray:
