@@ -2,10 +2,10 @@
 
 import gymnasium as _gym
 
-from lscbench.channel import channel_vector
 from lscbench.episodes import Episodes, make_episodes
-from lscbench.scenario import ConfigError, Scenario
-from lscbench.signal import sensing_snr, sinr, sum_rate
+from lscbench.model.channel import channel_vector
+from lscbench.model.scenario import ConfigError, Scenario
+from lscbench.model.signal import sensing_snr, sinr, sum_rate
 
 __all__ = [
     "ConfigError",

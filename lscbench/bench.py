@@ -21,8 +21,8 @@ import pandas as pd
 
 from lscbench.env import BatchEnv, LSCEnv
 from lscbench.episodes import make_episodes
-from lscbench.results import UNITS, machine
-from lscbench.scenario import Scenario
+from lscbench.harness.results import UNITS, machine
+from lscbench.model.scenario import Scenario
 
 
 def _best_time(fn, repeats: int) -> float:
@@ -106,7 +106,7 @@ def engine_sample(scenario: Scenario, n_slots: int, seed: int = 0):
     """A fixed sample of ``n_slots`` slots from straight flights of train episodes: Hc (n, N, M), hs (n, N), and
     per-slot SNR targets (n,) drawn uniformly in [5 %, 80 %] of each slot's largest SNR."""
     from lscbench.episodes import straight_flight_channels
-    from lscbench.signal import max_sensing_snr
+    from lscbench.model.signal import max_sensing_snr
 
     s = scenario
     rng = np.random.default_rng(seed)
@@ -253,6 +253,32 @@ def bench_train(scenario: Scenario, omegas: tuple[int, ...], episodes_timed: int
     return lines
 
 
+def bench_train_apg(scenario: Scenario, method: str, profile: str) -> list[str]:
+    """Wall time of one whole ``fit`` of an APG method at ``profile``'s budget on one thread, as the harness runs
+    it (training seed 0), against the 10-minute target of methods.md §9."""
+    import torch
+
+    from lscbench import methods
+    from lscbench.methods.base import FitContext
+    from lscbench.profiles import get_profile
+
+    torch.set_num_threads(1)
+    p, learner = get_profile(profile), methods.get(method)
+    config = learner.config()
+    tic = time.perf_counter()
+    records = learner.fit(scenario, FitContext(0, 0, p.training_episodes, p.fit_episodes))
+    seconds = time.perf_counter() - tic
+    last = records[-20:]
+    return [
+        f"torch {torch.__version__}, 1 thread; {method} at {profile}: {p.training_episodes} train episodes, "
+        f"{config.gradient_steps} steps x {config.batch_episodes} episodes",
+        f"training: {seconds:.1f} s = {seconds / 60:.2f} min ({seconds / config.gradient_steps:.3f} s/step)   "
+        f"(target <= 10 min)",
+        f"last 20 steps: train sum_rate {np.mean([r['sum_rate'] for r in last]):.1f} bps/Hz, "
+        f"sensing met in {np.mean([r['sensing_ok_share'] for r in last]):.1%} of train episodes",
+    ]
+
+
 DETERMINISTIC = "random,straight-zf,sca-straight,sca"
 
 
@@ -313,7 +339,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--engine-slots", type=int, default=60,
                         help="engine: train slots sampled (each solved at 4 lambdas and with a target)")
     parser.add_argument("--sca-episodes", type=int, default=2, help="solvers: sca episodes timed")
-    parser.add_argument("--train-episodes", type=int, default=3, help="train: episodes timed at each omega")
+    parser.add_argument("--train-episodes", type=int, default=3, help="train: deeplsc episodes timed at each omega")
+    parser.add_argument("--method", default="deeplsc", choices=["deeplsc", "apg", "apg-hybrid"],
+                        help="train: deeplsc (per-episode timings) or an APG method (one whole fit)")
+    parser.add_argument("--profile", default="quick", help="train: the budget of an APG method's fit")
     parser.add_argument("--eval-episodes", type=int, default=2, help="jobs: eval episodes of the comparison")
     args = parser.parse_args(argv)
     scenario = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
@@ -334,7 +363,9 @@ def main(argv: list[str] | None = None) -> int:
             print(line, flush=True)
         return 0
     if args.what == "train":
-        for line in bench_train(scenario, (0, 3000), args.train_episodes, total=5000):
+        lines = (bench_train(scenario, (0, 3000), args.train_episodes, total=5000) if args.method == "deeplsc"
+                 else bench_train_apg(scenario, args.method, args.profile))
+        for line in lines:
             print(line, flush=True)
         return 0
     results = bench_env(scenario, args.repeats)

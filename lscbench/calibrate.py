@@ -18,8 +18,8 @@ import numpy as np
 from tqdm import tqdm
 
 from lscbench.episodes import make_episodes, straight_flight_channels
-from lscbench.scenario import ConfigError, Scenario, linear_to_db
-from lscbench.signal import max_sensing_snr
+from lscbench.model.scenario import ConfigError, Scenario, linear_to_db
+from lscbench.model.signal import max_sensing_snr
 from solvers.lambda_fit import beamform
 
 

@@ -19,10 +19,10 @@ import pandas as pd
 from tqdm import tqdm
 
 from lscbench import methods
-from lscbench.evaluate import Unit, UnitResult
-from lscbench.executors import Progress, ray_session, run_local, run_ray
+from lscbench.harness.evaluate import Unit, UnitResult
+from lscbench.harness.executors import Progress, ray_session, run_local, run_ray
 from lscbench.profiles import PROFILES, get_profile
-from lscbench.results import (
+from lscbench.harness.results import (
     TABLES,
     check_identical_episodes,
     finished,
@@ -36,7 +36,7 @@ from lscbench.results import (
     write_text,
     write_unit,
 )
-from lscbench.scenario import (
+from lscbench.model.scenario import (
     ConfigError,
     Scenario,
     db_to_linear,
@@ -45,7 +45,7 @@ from lscbench.scenario import (
     parse_sweep,
     sweep_scenarios,
 )
-from lscbench.stats import Bootstrap, probability_of_improvement, summary_table, to_markdown
+from lscbench.harness.stats import Bootstrap, probability_of_improvement, summary_table, to_markdown
 
 DEFAULT_METHODS = "deeplsc,sca,ac2"  # harness §1
 EXECUTORS = ("local", "ray")  # harness §3
@@ -262,7 +262,8 @@ def main(argv: list[str] | None = None) -> int:
             remove_partial_units(out)
             print(f"resume: {len(units) - len(todo)} of {len(units)} units already finished in {out}",
                   file=sys.stderr)
-        n_training = sum(comparison.profile["training_episodes"] for u in todo if methods.get(u.method).learning)
+        budget = comparison.profile["training_episodes"]
+        n_training = sum(methods.get(u.method).training_records(budget) for u in todo if methods.get(u.method).learning)
         with tqdm(total=n_training, desc="training", unit="ep", file=sys.stderr, disable=not n_training) as tbar, \
                 tqdm(total=sum(u.episode_range[1] - u.episode_range[0] for u in todo), desc="episodes", unit="ep",
                      file=sys.stderr) as bar:

@@ -6,14 +6,16 @@ scenario so that typical entries are O(1). Actor outputs y ∈ [−1, 1]^(2NM+2N
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from lscbench.channel import distance_to_gbs, path_gain
-from lscbench.mobility import wrap_angle
-from lscbench.scenario import Scenario
-from lscbench.signal import scale_to_power
+from lscbench.model.arrays import array_device, as_real, namespace
+from lscbench.model.channel import distance_to_gbs, path_gain
+from lscbench.model.mobility import wrap_angle
+from lscbench.model.scenario import Scenario
+from lscbench.model.signal import scale_to_power
 
 
 @dataclass(frozen=True)
@@ -48,55 +50,47 @@ def state_dim(scenario: Scenario, observe_mission: bool = False) -> int:
     return 2 * n * m + 2 * n * n + 2 * m + (2 * m + 1 if observe_mission else 0)
 
 
-def encode_state(
-    Hc: np.ndarray,
-    hs: np.ndarray,
-    positions: np.ndarray,
-    scenario: Scenario,
-    scale: StateScale,
-    mission: tuple[np.ndarray, int] | None = None,
-) -> np.ndarray:
-    """Encode S(t) as float32 (..., state_dim).
+def encode_state(Hc, hs, positions, scenario: Scenario, scale: StateScale, mission=None):
+    """Encode S(t) as float32 (..., state_dim), on numpy arrays or torch tensors (differentiable on torch).
 
     Hc: complex (..., N, M); hs: complex (..., N); positions U(t): (..., M, 2) m.
     ``mission`` = (uav_end (..., M, 2), t) appends the offsets u^F − u(t) and (T − t)/T (``observe_mission``).
     """
-    batch, (n, m) = Hc.shape[:-2], Hc.shape[-2:]
+    xp = namespace(Hc, hs, positions)
+    batch = Hc.shape[:-2]
     Hs = hs[..., :, None] * hs[..., None, :]
-    out = np.empty(batch + (state_dim(scenario, mission is not None),), dtype=np.float32)
+    flat = lambda a: xp.reshape(a, batch + (-1,))  # noqa: E731
     blocks = [
-        (scale.channel, Hc.real, n * m),
-        (scale.channel, Hc.imag, n * m),
-        (scale.sensing, Hs.real, n * n),
-        (scale.sensing, Hs.imag, n * n),
-        (scale.position, positions, 2 * m),
+        scale.channel * flat(xp.real(Hc)),
+        scale.channel * flat(xp.imag(Hc)),
+        scale.sensing * flat(xp.real(Hs)),
+        scale.sensing * flat(xp.imag(Hs)),
+        scale.position * flat(positions),
     ]
     if mission is not None:
         uav_end, t = mission
-        blocks.append((scale.offset, uav_end - positions, 2 * m))
-        out[..., -1] = (scenario.n_slots - t) / scenario.n_slots
-    start = 0
-    for factor, block, size in blocks:
-        np.multiply(factor, block.reshape(batch + (size,)), out=out[..., start : start + size], casting="unsafe")
-        start += size
-    return out
+        blocks.append(scale.offset * flat(uav_end - positions))
+        remaining = (scenario.n_slots - t) / scenario.n_slots
+        blocks.append(xp.full(batch + (1,), remaining, dtype=xp.float64, device=array_device(positions)))
+    return xp.astype(xp.concat(blocks, axis=-1), xp.float32)
 
 
-def decode_action(y: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+def decode_action(y, scenario: Scenario):
     """Actor output y (..., 2NM+2N²+M) → W (..., N, M+N) complex with ‖W‖_F² = P_max, headings (..., M) rad.
 
     Layout: Re A_c (N×M row-major), Im A_c, Re A_s (N×N row-major), Im A_s, then a_u = π y (methods.md §4).
+    Runs on numpy arrays or torch tensors (differentiable on torch).
     """
     n, m = scenario.n_antennas, scenario.n_uavs
-    y = np.asarray(y, dtype=float)
+    xp = namespace(y)
+    y = as_real(xp, y)
     batch = y.shape[:-1]
     nm, nn = n * m, n * n
-    A = np.empty(batch + (n, m + n), dtype=complex)
-    A.real[..., :m] = y[..., :nm].reshape(batch + (n, m))
-    A.imag[..., :m] = y[..., nm : 2 * nm].reshape(batch + (n, m))
-    A.real[..., m:] = y[..., 2 * nm : 2 * nm + nn].reshape(batch + (n, n))
-    A.imag[..., m:] = y[..., 2 * nm + nn : 2 * nm + 2 * nn].reshape(batch + (n, n))
-    return scale_to_power(A, scenario.p_max_w), np.pi * y[..., 2 * nm + 2 * nn :]
+    block = lambda start, size, shape: xp.reshape(y[..., start : start + size], batch + shape)  # noqa: E731
+    Ac = block(0, nm, (n, m)) + 1j * block(nm, nm, (n, m))
+    As = block(2 * nm, nn, (n, n)) + 1j * block(2 * nm + nn, nn, (n, n))
+    A = xp.concat([Ac, As], axis=-1)
+    return scale_to_power(A, scenario.p_max_w), math.pi * y[..., 2 * nm + 2 * nn :]
 
 
 def encode_applied_action(W: np.ndarray, headings: np.ndarray, scenario: Scenario) -> np.ndarray:

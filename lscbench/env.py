@@ -11,14 +11,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from lscbench.channel import channel_vector, uav_channels
-from lscbench.constraints import collision_violations
 from lscbench.encoding import decode_action, encode_state, state_dim, state_scale
 from lscbench.episodes import Episodes, make_episodes
-from lscbench.mobility import move_uavs, must_fly_straight
-from lscbench.reward import RewardConfig, episode_rewards, immediate_rewards, sensing_shortfall
-from lscbench.scenario import Scenario
-from lscbench.signal import sensing_snr, sum_rate
+from lscbench.model.channel import channel_vector, uav_channels
+from lscbench.model.constraints import collision_violations
+from lscbench.model.mobility import move_uavs, must_fly_straight
+from lscbench.model.reward import RewardConfig, episode_rewards, immediate_rewards, sensing_shortfall
+from lscbench.model.scenario import Scenario
+from lscbench.model.signal import sensing_snr, sum_rate
 
 
 class BatchEnv:

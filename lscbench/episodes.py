@@ -12,12 +12,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lscbench.channel import channel_vector, uav_channels, uav_xyz
-from lscbench.constraints import pairwise_uav_distances
-from lscbench.mobility import gauss_markov_angles, straight_flight_path, target_path
-from lscbench.scenario import ConfigError, Scenario
+from lscbench.model.channel import channel_vector, uav_channels, uav_xyz
+from lscbench.model.constraints import pairwise_uav_distances
+from lscbench.model.mobility import gauss_markov_angles, straight_flight_path, target_path
+from lscbench.model.scenario import ConfigError, Scenario
 
-SPLITS = {"train": 0, "eval": 1}
+# system-model §8: codes 2 and 3 are the harness's method streams and the agents' streams.
+SPLITS = {"train": 0, "eval": 1, "val": 4}
 TARGET_PART, UAV_PART = 0, 1
 MAX_REDRAWS = 10_000
 # Hashes round positions to a micrometre so that last-bit differences between libm builds cannot change them.

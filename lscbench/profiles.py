@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from lscbench.scenario import ConfigError
+from lscbench.model.scenario import ConfigError
 
 
 @dataclass(frozen=True)

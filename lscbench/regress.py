@@ -20,9 +20,9 @@ from typing import Any
 import pandas as pd
 
 from lscbench import compare, methods
-from lscbench.results import git_commit, machine, package_versions, write_json
-from lscbench.scenario import ConfigError, Scenario
-from lscbench.stats import summary_table
+from lscbench.harness.results import git_commit, machine, package_versions, write_json
+from lscbench.harness.stats import summary_table
+from lscbench.model.scenario import ConfigError, Scenario
 
 DEFAULT_REFERENCES = Path("benchmarks") / "reference"
 METRICS = ("sum_rate_mean", "sum_rate_iqm", "sensing_snr_db", "collision_free_%", "mission_ok_%", "power_ok_%",

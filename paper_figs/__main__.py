@@ -11,10 +11,10 @@ import pandas as pd
 
 from lscbench import compare
 from lscbench.files import write_text
+from lscbench.harness.results import write_csv
+from lscbench.harness.stats import Bootstrap, to_markdown
+from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.profiles import PROFILES, get_profile
-from lscbench.results import write_csv
-from lscbench.scenario import ConfigError, Scenario
-from lscbench.stats import Bootstrap, to_markdown
 from paper_figs import claims, data, figures, tables
 
 FIELD_LABELS = {"n_uavs": "number of UAVs M", "n_slots": "time slots per flight T"}

@@ -1,7 +1,7 @@
 """The quantitative claims of the paper's §V, each set against what the results measure.
 
 Rates are eval-episode means of sum_rate (bps/Hz over an episode) over runs × episodes. A difference counts as
-measured when the probability of improvement (``lscbench.stats.probability_of_improvement``) has a 95 %
+measured when the probability of improvement (``lscbench.harness.stats.probability_of_improvement``) has a 95 %
 interval that excludes ½. Verdicts:
 
 - ``reproduced``: the measured difference has the paper's direction, and its size is within a factor of 2 of
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from lscbench.stats import Bootstrap, probability_of_improvement
+from lscbench.harness.stats import Bootstrap, probability_of_improvement
 
 REPRODUCED, DIRECTION, NOT_REPRODUCED, UNMEASURED = "reproduced", "direction only", "not reproduced", \
     "not yet measured"

@@ -15,8 +15,8 @@ from pathlib import Path
 import pandas as pd
 
 from lscbench.episodes import Episodes, make_episodes
-from lscbench.results import TABLES
-from lscbench.scenario import ConfigError, Scenario, parse_assignment
+from lscbench.harness.results import TABLES
+from lscbench.model.scenario import ConfigError, Scenario, parse_assignment
 
 LEARNERS = ("deeplsc", "deeplsc-cne", "deeplsc-cer", "deeplsc-w", "ac2")
 """The paper's five schemes, in its order."""

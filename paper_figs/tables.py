@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from lscbench.stats import Bootstrap, summary_table
+from lscbench.harness.stats import Bootstrap, summary_table
 from paper_figs.data import ORACLE, methods_present
 
 MOVING_WINDOW = 200
@@ -39,7 +39,7 @@ def oracle_bound(slots: pd.DataFrame) -> pd.Series:
 
 
 def versus_table(episodes: pd.DataFrame, slots: pd.DataFrame, field: str | None, boot: Bootstrap) -> pd.DataFrame:
-    """The harness summary (``lscbench.stats.summary_table``) per value of ``field`` and method, with the DPC
+    """The harness summary (``lscbench.harness.stats.summary_table``) per value of ``field`` and method, with the DPC
     bound on the oracle's trajectory and each method's mean sum_rate as a fraction of the oracle's
     (``of_oracle``) and of that bound (``of_bound``). ``field`` None: one scenario, no leading column."""
     by = [field] if field else []

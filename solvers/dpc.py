@@ -16,8 +16,8 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
-from lscbench.channel import uav_channels
-from lscbench.scenario import Scenario
+from lscbench.model.channel import uav_channels
+from lscbench.model.scenario import Scenario
 from solvers.hermitian import real_form
 
 LN2 = np.log(2.0)

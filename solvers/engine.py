@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lscbench.scenario import Scenario
-from lscbench.signal import max_sensing_snr, sensing_snr, sum_rate
+from lscbench.model.scenario import Scenario
+from lscbench.model.signal import max_sensing_snr, sensing_snr, sum_rate
 from solvers.beams import rzf_beams
 
 LN2 = np.log(2.0)
@@ -87,13 +87,13 @@ def _normalise(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario) -> _Slots:
 
 
 def _sensing_energy(slots: _Slots, V: np.ndarray) -> np.ndarray:
-    """Σ_k |e^H v_k|² = SNR / snr_max for normalised V (..., N, K) → (...): lscbench.signal's SNR for the unit
+    """Σ_k |e^H v_k|² = SNR / snr_max for normalised V (..., N, K) → (...): lscbench.model.signal's SNR for the unit
     channel conj(e), unit gain and unit noise."""
     return sensing_snr(np.conj(slots.e), V, 1.0, 1.0)
 
 
 def _rates(slots: _Slots, V: np.ndarray) -> np.ndarray:
-    """Σ_m log2(1 + SINR_m) for normalised V (..., N, K) → (...): lscbench.signal's sum-rate for the channels
+    """Σ_m log2(1 + SINR_m) for normalised V (..., N, K) → (...): lscbench.model.signal's sum-rate for the channels
     a_m at unit noise."""
     return sum_rate(np.swapaxes(slots.a, -1, -2), V, 1.0)
 

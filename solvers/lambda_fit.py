@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lscbench.scenario import Scenario
-from lscbench.signal import max_sensing_snr, sensing_snr, sum_rate
+from lscbench.model.scenario import Scenario
+from lscbench.model.signal import max_sensing_snr, sensing_snr, sum_rate
 from solvers.beams import beam_covariances, recover_beams
 from solvers.engine import solve_slots
 

@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 import cvxpy as cp
 import numpy as np
 
-from lscbench.scenario import Scenario
-from lscbench.signal import max_sensing_snr, sensing_snr, sum_rate
+from lscbench.model.scenario import Scenario
+from lscbench.model.signal import max_sensing_snr, sensing_snr, sum_rate
 from solvers.beams import beam_covariances, matched_sensing_beam, recover_beams, rzf_beams
 from solvers.hermitian import complex_form, psd_part, real_form
 
@@ -37,7 +37,7 @@ class SCAResult:
 
     W: np.ndarray
     rate: float
-    """Sum-rate of W in bps/Hz, computed by lscbench.signal."""
+    """Sum-rate of W in bps/Hz, computed by lscbench.model.signal."""
     snr: float
     """Sensing SNR of W, linear."""
     objective: float

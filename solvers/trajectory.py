@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from lscbench.channel import path_gain
-from lscbench.constraints import collision_violations, speed_met
-from lscbench.scenario import Scenario
+from lscbench.model.channel import path_gain
+from lscbench.model.constraints import collision_violations, speed_met
+from lscbench.model.scenario import Scenario
 
 # IPOPT meets constraints to its tolerance; tightening them by this much keeps the harness's checks exact.
 MARGIN = 1e-7
@@ -39,7 +39,7 @@ def symbolic_sum_rate(u, W_re, W_im, scenario: Scenario):
     """Σ_m log2(1 + SINR_m) for one slot as a CasADi expression.
 
     u: list of M (x, y) pairs of SX; W_re, W_im: numeric-shaped SX matrices (N, M+N) of W/σ_m.
-    The same physics as lscbench.channel and lscbench.signal, written with real arithmetic for CasADi.
+    The same physics as lscbench.model.channel and lscbench.model.signal, written with real arithmetic for CasADi.
     """
     s = scenario
     n = W_re.shape[0]

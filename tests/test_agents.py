@@ -21,16 +21,16 @@ from lscbench.agents.augment import (
 from lscbench.agents.networks import SequenceNet, applied_action, soft_update
 from lscbench.agents.replay import EpisodeReplay, SequenceBatch, TransitionReplay, augmented
 from lscbench.agents.updates import DDPGNets, returns_to_go, td_targets
-from lscbench.channel import channel_vector, uav_channels
-from lscbench.constraints import collided_moves, mission_met
 from lscbench.encoding import decode_action, encode_applied_action, encode_state
 from lscbench.env import BatchEnv
 from lscbench.episodes import Episodes
-from lscbench.evaluate import Unit, method_rng, rollout_causal, run_unit
+from lscbench.harness.evaluate import Unit, method_rng, rollout_causal, run_unit
+from lscbench.model.channel import channel_vector, uav_channels
+from lscbench.model.constraints import collided_moves, mission_met
+from lscbench.model.reward import RewardConfig, episode_rewards
+from lscbench.model.scenario import ConfigError
+from lscbench.model.signal import scale_to_power, sensing_snr, sum_rate
 from lscbench.profiles import Profile
-from lscbench.reward import RewardConfig, episode_rewards
-from lscbench.scenario import ConfigError
-from lscbench.signal import scale_to_power, sensing_snr, sum_rate
 from solvers.beams import matched_sensing_beam
 
 
@@ -272,7 +272,10 @@ def test_returns_to_go():
     torch.testing.assert_close(returns_to_go(rewards), torch.tensor([[2.5, 1.5, 3.5, 0.5]]))
 
 
-@pytest.mark.parametrize("scheme", [name for name in SCHEMES if SCHEMES[name].constrained])
+EXPLORING = [name for name, config in SCHEMES.items() if config.algorithm != "apg"]  # APG explores by gradients
+
+
+@pytest.mark.parametrize("scheme", [name for name in EXPLORING if SCHEMES[name].constrained])
 def test_missions_hold_under_maximal_exploration_noise(scheme):
     s = Scenario.preset("default")
     wild = dataclasses.replace(SCHEMES[scheme], noise_var_init=1e4, batch_episodes=2)

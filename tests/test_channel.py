@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from lscbench import Scenario, channel_vector
-from lscbench.channel import path_gain, uav_channels
+from lscbench.model.channel import path_gain, uav_channels
 
 
 @pytest.mark.parametrize("literal", [False, True])

@@ -8,8 +8,8 @@ import pandas as pd
 import pytest
 
 from lscbench import Scenario, compare, make_episodes, methods
-from lscbench.evaluate import Unit, run_unit, score_trajectory
-from lscbench.executors import Progress, run_local
+from lscbench.harness.evaluate import Unit, run_unit, score_trajectory
+from lscbench.harness.executors import Progress, run_local
 from lscbench.methods.base import CausalMethod, Decision
 from lscbench.profiles import PROFILES
 

@@ -2,9 +2,9 @@ import numpy as np
 
 from conftest import random_complex
 from lscbench import Scenario, channel_vector, make_episodes, sensing_snr, sum_rate
-from lscbench.channel import uav_channels
-from lscbench.constraints import collided_moves, collision_violations, mission_met, power_met, sensing_met, speed_met
-from lscbench.signal import scale_to_power
+from lscbench.model.channel import uav_channels
+from lscbench.model.constraints import collided_moves, collision_violations, mission_met, power_met, sensing_met, speed_met
+from lscbench.model.signal import scale_to_power
 
 
 def test_collision_counts_by_hand():

@@ -3,7 +3,7 @@ import pytest
 
 from lscbench import Scenario, make_episodes
 from lscbench.episodes import straight_flight_channels
-from lscbench.signal import max_sensing_snr, sensing_snr, sum_rate, total_power
+from lscbench.model.signal import max_sensing_snr, sensing_snr, sum_rate, total_power
 from solvers.engine import solve_slots
 from solvers.lambda_fit import least_slack_lambdas
 from solvers.sca import polish, solve_slot

@@ -9,8 +9,8 @@ import lscbench  # noqa: F401  (registers lscbench/LSC-v0)
 from lscbench import Scenario, make_episodes
 from lscbench.encoding import decode_action, encode_applied_action, state_dim
 from lscbench.env import BatchEnv, LSCEnv
-from lscbench.reward import RewardConfig, episode_rewards
-from lscbench.signal import total_power
+from lscbench.model.reward import RewardConfig, episode_rewards
+from lscbench.model.signal import total_power
 
 
 @pytest.mark.parametrize("preset", ["default", "paper"])

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from lscbench import ConfigError, Scenario, make_episodes
-from lscbench.channel import uav_xyz
-from lscbench.constraints import pairwise_uav_distances
+from lscbench.model.channel import uav_xyz
+from lscbench.model.constraints import pairwise_uav_distances
 
 
 def test_same_seed_same_arrays():

@@ -14,8 +14,8 @@ import pandas as pd
 import pytest
 
 from lscbench import Scenario, compare, methods, regress
-from lscbench.scenario import ConfigError, parse_sweep, sweep_scenarios
-from lscbench.stats import Bootstrap, iqm, iqm_interval, probability_of_improvement
+from lscbench.harness.stats import Bootstrap, iqm, iqm_interval, probability_of_improvement
+from lscbench.model.scenario import ConfigError, parse_sweep, sweep_scenarios
 
 SMALL = ["--set", "n_antennas=4", "--set", "n_uavs=2", "--set", "n_slots=20", "--set", "uav_speed=20"]
 VARYING = ["wall_s", "decide_ms"]  # timing columns: the only ones that may differ between two runs

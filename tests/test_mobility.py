@@ -3,7 +3,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from lscbench import Scenario, make_episodes
-from lscbench.mobility import gauss_markov_angles, move_uavs, must_fly_straight, slots_needed, wrap_angle
+from lscbench.model.mobility import gauss_markov_angles, move_uavs, must_fly_straight, slots_needed, wrap_angle
 
 
 def test_gauss_markov_memoryless_angles_are_iid_with_std_sigma():

@@ -13,7 +13,7 @@ from lscbench.methods.model_based import (
     smallest_covering_share,
     zf_share_beams,
 )
-from lscbench.signal import sensing_snr
+from lscbench.model.signal import sensing_snr
 
 MODEL_BASED = "random,straight-zf,sca-straight,sca"
 
@@ -84,10 +84,10 @@ def test_straight_zf_senses_in_the_null_space_of_the_uavs():
 
 
 def test_oracle_avoids_a_target_that_crosses_the_straight_flights():
-    from lscbench.constraints import collision_violations
-    from lscbench.evaluate import score_trajectory
+    from lscbench.model.constraints import collision_violations
+    from lscbench.harness.evaluate import score_trajectory
     from lscbench.methods.model_based import SCAOracle
-    from lscbench.mobility import straight_flight_path
+    from lscbench.model.mobility import straight_flight_path
 
     # The target hovers at the UAVs' altitude on their straight path.
     s = Scenario.preset("default").replace(

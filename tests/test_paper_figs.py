@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 from nbclient import NotebookClient
 
-from lscbench.scenario import ConfigError, Scenario
+from lscbench.model.scenario import ConfigError, Scenario
 from paper_figs import __main__ as paper_figs_main
 from paper_figs import claims, data, figures, tables
 

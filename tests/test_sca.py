@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from lscbench import Scenario, channel_vector, sinr
-from lscbench.channel import uav_channels
-from lscbench.signal import max_sensing_snr, scale_to_power, sum_rate, total_power
+from lscbench.model.channel import uav_channels
+from lscbench.model.signal import max_sensing_snr, scale_to_power, sum_rate, total_power
 from solvers.dpc import dpc_sum_capacity
 from solvers.sca import SlotData, solve_slot
 

@@ -3,7 +3,7 @@ import dataclasses
 import pytest
 
 from lscbench import ConfigError, Scenario
-from lscbench.scenario import parse_assignment
+from lscbench.model.scenario import parse_assignment
 
 
 def test_presets_hold_the_spec_defaults():

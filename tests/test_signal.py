@@ -3,7 +3,7 @@ import pytest
 
 from conftest import random_complex
 from lscbench import Scenario, channel_vector, sensing_snr, sinr, sum_rate
-from lscbench.signal import max_sensing_snr, scale_to_power, total_power
+from lscbench.model.signal import max_sensing_snr, scale_to_power, total_power
 
 
 def loop_sinr(Hc, W, noise):

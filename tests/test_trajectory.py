@@ -1,11 +1,11 @@
 import numpy as np
 
 from lscbench import make_episodes
-from lscbench.channel import uav_channels
-from lscbench.constraints import collision_violations, mission_met, speed_met
 from lscbench.episodes import straight_flight_channels
-from lscbench.mobility import straight_flight_path
-from lscbench.signal import sum_rate
+from lscbench.model.channel import uav_channels
+from lscbench.model.constraints import collision_violations, mission_met, speed_met
+from lscbench.model.mobility import straight_flight_path
+from lscbench.model.signal import sum_rate
 from solvers.lambda_fit import beamform
 from solvers.trajectory import trajectory_nlp
 from test_sca import small_scenario

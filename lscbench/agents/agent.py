@@ -1,7 +1,7 @@
 """The learning agent: acting with exploration, training on the train split, evaluation policy, save and load.
 
-One class serves every scheme; ``AgentConfig`` selects DDPG or AC2, the replay, augmentation, the
-straight-flight rule and the mission features (methods.md §4–§5).
+One class serves every scheme; ``AgentConfig`` selects DDPG, AC2 or APG (methods.md §9, ``apg.py``), the replay,
+augmentation, the straight-flight rule and the mission features (methods.md §4–§5).
 """
 
 from __future__ import annotations
@@ -15,17 +15,19 @@ from typing import Any
 import numpy as np
 import torch
 
+from lscbench.agents.apg import train_apg
 from lscbench.agents.augment import action_index, draw_permutations, n_permutations, state_feature_index
 from lscbench.agents.config import AgentConfig
 from lscbench.agents.networks import Actor, Critic, initialise
 from lscbench.agents.replay import EpisodeReplay, SequenceBatch, TransitionReplay, augmented
+from lscbench.agents.rollout import Beamformer
 from lscbench.agents.updates import AC2Nets, DDPGNets, TensorBatch, ac2_update, ddpg_update
 from lscbench.encoding import decode_action, encode_applied_action, encode_state, state_dim, state_scale
 from lscbench.env import BatchEnv
 from lscbench.episodes import Episodes
 from lscbench.files import atomic_write, write_json
-from lscbench.record import episode_record
-from lscbench.scenario import ConfigError, Scenario
+from lscbench.model.record import episode_record
+from lscbench.model.scenario import ConfigError, Scenario
 
 # Spawn-key code of the agent's streams under the training seed (0, 1: episode splits; 2: harness methods).
 AGENT_STREAM = 3
@@ -49,21 +51,21 @@ class Agent:
         self.finished_slots = 0
 
         self.actor = Actor(self.state_dim, self.action_dim, c.hidden)
-        if c.algorithm == "ddpg":
-            self.critic = Critic(self.state_dim, self.action_dim, c.hidden)
-        else:
-            self.critic = Critic(self.state_dim, 0, c.hidden)
         initialise(self.actor, generator)
-        initialise(self.critic, generator)
         self.actor.to(self.device)
-        self.critic.to(self.device)
+        self.critic: Critic | None = None  # APG learns without one
+        if c.algorithm != "apg":
+            self.critic = Critic(self.state_dim, self.action_dim if c.algorithm == "ddpg" else 0, c.hidden)
+            initialise(self.critic, generator)
+            self.critic.to(self.device)
         actor_params = list(self.actor.parameters())
         if c.algorithm == "ac2":
             self.log_std = torch.nn.Parameter(torch.full((self.action_dim,), 0.5 * np.log(c.noise_var_init),
                                                          device=self.device))
             actor_params.append(self.log_std)
         self.actor_optimiser = torch.optim.Adam(actor_params, lr=c.lr_actor)
-        self.critic_optimiser = torch.optim.Adam(self.critic.parameters(), lr=c.lr_critic)
+        if self.critic is not None:
+            self.critic_optimiser = torch.optim.Adam(self.critic.parameters(), lr=c.lr_critic)
         if c.algorithm == "ddpg":
             self.target_actor = copy.deepcopy(self.actor).requires_grad_(False)
             self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
@@ -197,10 +199,12 @@ class Agent:
     # Persistence ----------------------------------------------------------------------------------------------
 
     def state_dict(self) -> dict[str, Any]:
-        state = {"actor": self.actor.state_dict(), "critic": self.critic.state_dict()}
+        state = {"actor": self.actor.state_dict()}
+        if self.critic is not None:
+            state["critic"] = self.critic.state_dict()
         if self.config.algorithm == "ac2":
             state["log_std"] = self.log_std.detach()
-        else:
+        elif self.config.algorithm == "ddpg":
             state["target_actor"] = self.target_actor.state_dict()
             state["target_critic"] = self.target_critic.state_dict()
         return state
@@ -238,11 +242,12 @@ def load(path: str | Path, device: str = "cpu") -> Agent:
         raise ConfigError(f"agent: cannot read a saved agent at {path}: {exc}") from None
     agent = Agent(Scenario.from_mapping(meta["scenario"]), AgentConfig.from_dict(meta["agent"]), meta["seed"], device)
     agent.actor.load_state_dict(state["actor"])
-    agent.critic.load_state_dict(state["critic"])
+    if agent.critic is not None:
+        agent.critic.load_state_dict(state["critic"])
     if agent.config.algorithm == "ac2":
         with torch.no_grad():
             agent.log_std.copy_(state["log_std"])
-    else:
+    elif agent.config.algorithm == "ddpg":
         agent.target_actor.load_state_dict(state["target_actor"])
         agent.target_critic.load_state_dict(state["target_critic"])
     agent.finished_episodes, agent.finished_slots = meta["finished_episodes"], meta["finished_slots"]
@@ -271,9 +276,19 @@ class GreedyPolicy:
 
 
 def train_agent(scenario: Scenario, config: AgentConfig, episodes: Episodes, seed: int, device: str = "cpu",
-                on_episode: Callable[[dict[str, Any]], None] = lambda record: None) -> tuple[Agent, list[dict]]:
-    """Train a fresh agent on ``episodes`` (train split); returns it and its per-episode records."""
+                on_episode: Callable[[dict[str, Any]], None] = lambda record: None,
+                beams: Beamformer | None = None) -> tuple[Agent, list[dict]]:
+    """Train a fresh agent on ``episodes`` (train split); returns it and its training records: one per episode,
+    or for APG one per gradient step, whose beams come from ``beams`` when the config's are the engine's."""
     agent = Agent(scenario, config, seed, device)
+    if config.algorithm == "apg":
+        if (beams is None) != (config.beams == "actor"):
+            raise ValueError(f"train_agent: beams={config.beams!r} needs a beamformer exactly when not 'actor'")
+        records = train_apg(agent.actor, agent.actor_optimiser, agent.rng, config, scenario, episodes, beams,
+                            on_episode)
+        agent.finished_episodes = config.gradient_steps * config.batch_episodes
+        agent.finished_slots = agent.finished_episodes * scenario.n_slots
+        return agent, records
     records = []
     for row in range(len(episodes)):  # in order: the training curve is the sequence of these records
         records.append(agent.train_episode(episodes.select([row])))

@@ -8,8 +8,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from lscbench.reward import RewardConfig
-from lscbench.scenario import ConfigError
+from lscbench.model.reward import RewardConfig
+from lscbench.model.scenario import ConfigError
 
 
 @dataclass(frozen=True)
@@ -17,7 +17,8 @@ class AgentConfig:
     """Hyper-parameters of one learning scheme."""
 
     algorithm: str = "ddpg"
-    """``ddpg`` (deterministic actor, Q critic, target networks) or ``ac2`` (Gaussian actor, V critic, on-policy)."""
+    """``ddpg`` (deterministic actor, Q critic, target networks), ``ac2`` (Gaussian actor, V critic, on-policy) or
+    ``apg`` (the actor alone, by analytic gradients of the return through the differentiable model, §9)."""
     replay: str = "episode"
     """``episode`` (hierarchical replay of whole episodes) or ``transition`` (conventional replay, CER)."""
     augment: bool = True
@@ -52,6 +53,14 @@ class AgentConfig:
     """ζ in Λ(ω) = ⌊(M! − 1) ζ^ω⌋."""
     updates_per_episode: int = 1
     """Updates after every training episode (Algorithm 1)."""
+    gradient_steps: int = 400
+    """APG: Adam steps, each on ``batch_episodes`` train episodes drawn with replacement from the profile's."""
+    beams: str = "actor"
+    """APG: the beams come from the ``actor`` or, with learned headings only, from the per-slot ``engine``."""
+    collision_sharpness: float = 3.0
+    """APG: k of the smooth collision surrogate Σ softplus(k (1 − d²/D_min²))/k, used in training only."""
+    snr_margin_db: float = 0.5
+    """APG: the training return charges the sensing shortfall against Γ_min raised by this margin (dB)."""
     delta1: float = 20.0
     """Collision penalty δ1 of eq. 16."""
     delta2: float = 10.0
@@ -61,7 +70,8 @@ class AgentConfig:
 
     def __post_init__(self) -> None:
         choices = {
-            "algorithm": ("ddpg", "ac2"),
+            "algorithm": ("ddpg", "ac2", "apg"),
+            "beams": ("actor", "engine"),
             "replay": ("episode", "transition"),
             "noise_decay": ("episode", "slot"),
             "penalty_units": ("linear", "db"),
@@ -69,7 +79,7 @@ class AgentConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name}: must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
-        positive_ints = ("hidden", "buffer_episodes", "batch_episodes", "updates_per_episode")
+        positive_ints = ("hidden", "buffer_episodes", "batch_episodes", "updates_per_episode", "gradient_steps")
         for name in positive_ints:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -78,7 +88,11 @@ class AgentConfig:
         for name in unit_interval:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name}: must be in [0, 1], got {getattr(self, name)!r}")
-        for name in ("lr_actor", "lr_critic", "noise_var_init"):
+        if not 0.0 <= self.snr_margin_db <= 20.0:
+            raise ConfigError(f"snr_margin_db: must be in [0, 20], got {self.snr_margin_db!r}")
+        if self.beams == "engine" and self.algorithm != "apg":
+            raise ConfigError(f"beams: must be actor unless algorithm is apg, got {self.beams!r}")
+        for name in ("lr_actor", "lr_critic", "noise_var_init", "collision_sharpness"):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"{name}: must be a number in (0, inf), got {getattr(self, name)!r}")
         self.reward()
@@ -108,4 +122,8 @@ SCHEMES: dict[str, AgentConfig] = {
     "deeplsc-w": AgentConfig(augment=False),
     "ac2": AgentConfig(algorithm="ac2", augment=False),
     "deeplsc-mission": AgentConfig(observe_mission=True),
+    # Beyond the paper (methods.md §9): the DeepLSC actor trained through the differentiable model.
+    "apg": AgentConfig(algorithm="apg", augment=False, lr_actor=1e-3),
+    "apg-hybrid": AgentConfig(algorithm="apg", augment=False, lr_actor=1e-3, beams="engine", batch_episodes=16,
+                              gradient_steps=150),
 }

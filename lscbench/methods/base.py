@@ -15,7 +15,7 @@ from typing import Any, Callable, ClassVar, Protocol
 import numpy as np
 
 from lscbench.episodes import Episodes
-from lscbench.scenario import Scenario
+from lscbench.model.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,11 @@ import numpy as np
 from lscbench.agents.config import SCHEMES, AgentConfig
 from lscbench.episodes import make_episodes
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
+from lscbench.methods.model_based import EngineBeams, fit_lambda, fit_straight_lambda, per_slot_target
 from lscbench.methods.registry import register
-from lscbench.scenario import Scenario
+from lscbench.model.channel import channel_vector, uav_channels
+from lscbench.model.scenario import Scenario
+from solvers.engine import solve_slots
 
 if TYPE_CHECKING:
     from lscbench.agents import Agent, GreedyPolicy
@@ -33,12 +36,21 @@ class LearningMethod(CausalMethod):
     def config(cls) -> AgentConfig:
         return SCHEMES[cls.name]
 
+    def training_records(self, training_episodes: int) -> int:
+        """How many training records ``fit`` reports: one per train episode, or one per APG gradient step."""
+        config = self.config()
+        return config.gradient_steps if config.algorithm == "apg" else training_episodes
+
+    def beamformer(self, scenario: Scenario, context: FitContext):
+        """The beams of training rollouts chosen outside the actor (``rollout.Beamformer``), or None."""
+        return None
+
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         from lscbench.agents import train_agent  # torch loads here, not when the methods are listed
 
         episodes = make_episodes(scenario, context.training_episodes, seed=context.seed, split="train")
         self.agent, records = train_agent(scenario, self.config(), episodes, context.seed, context.device,
-                                          context.on_training_episode)
+                                          context.on_training_episode, self.beamformer(scenario, context))
         return records
 
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> "LearnedPolicy":
@@ -60,9 +72,83 @@ class LearnedPolicy:
         return Decision(*self.greedy.act(state.t, state.Hc, state.hs, state.positions))
 
 
+class HybridPolicy:
+    """Headings from the learned actor, beams from the engine at the fitted λ (SDR/SCA-polished)."""
+
+    def __init__(self, greedy: GreedyPolicy, beams: EngineBeams) -> None:
+        self.greedy, self.beams = greedy, beams
+
+    def decide(self, state: SlotState) -> Decision:
+        _, headings = self.greedy.act(state.t, state.Hc, state.hs, state.positions)
+        decision = self.beams.decide(state)
+        return Decision(decision.W, headings, solver_status=decision.solver_status)
+
+
+class APGHybrid(LearningMethod):
+    """``apg-hybrid`` (methods.md §9): headings learned as ``apg``'s; beams from the per-slot engine (unpolished in
+    training, for speed; polished at evaluation).
+
+    The engine's λ is fitted as ``sca-straight``'s is, against Γ_min raised by the config's ``snr_margin_db``:
+    learned flights vary more between episodes than straight ones, and the margin keeps the 95 % train coverage
+    from turning into fewer met eval episodes. Training uses the λ of straight flights; better channels draw the
+    engine's power away from sensing, so the evaluation λ is fitted afresh, the same way, on the learned flights
+    of the same train episodes.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.lam, self.regimes = 0.0, []
+        self.training_lam = 0.0
+
+    def design(self, scenario: Scenario) -> Scenario:
+        """The scenario the engine designs for: Γ_min + ``snr_margin_db``."""
+        return scenario.replace(snr_min=scenario.snr_min + self.config().snr_margin_db)
+
+    def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
+        import torch
+
+        from lscbench.agents.rollout import rollout
+
+        records = super().fit(scenario, context)
+        self.training_lam = self.lam
+        c = self.config()
+        episodes = make_episodes(scenario, context.fit_episodes, seed=context.seed, split="train")
+        with torch.no_grad():
+            flown = rollout(self.agent.actor, scenario, episodes, c.constrained, c.observe_mission).positions
+        Hc = uav_channels(flown[:, :-1].cpu().numpy(), scenario)
+        hs = channel_vector(episodes.target[:, :-1], scenario)
+        self.lam, self.regimes = fit_lambda(Hc, hs, self.design(scenario))
+        return records
+
+    def beamformer(self, scenario: Scenario, context: FitContext):
+        import torch
+
+        design = self.design(scenario)
+        self.lam, self.regimes = fit_straight_lambda(design, context)
+        target = per_slot_target(design)
+
+        def engine(Hc: torch.Tensor, hs: torch.Tensor) -> torch.Tensor:
+            batch = Hc.shape[:-2]
+            fast = solve_slots(Hc.reshape(-1, *Hc.shape[-2:]).cpu().numpy(), hs.reshape(-1, hs.shape[-1]).cpu().numpy(),
+                               design, lam=self.lam, snr_target=target)
+            return torch.as_tensor(fast.W.reshape(batch + fast.W.shape[-2:]), device=Hc.device)
+
+        return engine
+
+    def fitted_parameters(self) -> dict:
+        return {"lambda": self.lam, "training_lambda": self.training_lam, "fit_episodes": len(self.regimes),
+                "train_regimes": self.regimes}
+
+    def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> HybridPolicy:
+        if self.agent is None:
+            raise RuntimeError(f"{self.name}: start_episode before fit")
+        return HybridPolicy(self.agent.policy(mission.uav_end), EngineBeams(self.design(scenario), self.lam))
+
+
 def _register_scheme(scheme: str) -> type[LearningMethod]:
     doc = f"The learning scheme {scheme!r}: {SCHEMES[scheme]!r}."
-    cls = type(f"Scheme_{scheme.replace('-', '_')}", (LearningMethod,),
+    base = APGHybrid if SCHEMES[scheme].beams == "engine" else LearningMethod
+    cls = type(f"Scheme_{scheme.replace('-', '_')}", (base,),
                {"name": scheme, "constrained": SCHEMES[scheme].constrained, "__doc__": doc, "__module__": __name__})
     return register(cls)
 

@@ -9,14 +9,14 @@ import math
 
 import numpy as np
 
-from lscbench.channel import channel_vector, uav_channels
-from lscbench.constraints import collision_violations, sensing_met, speed_met
 from lscbench.episodes import Episodes, make_episodes, straight_flight_channels
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, OracleMethod, Plan, SlotState
 from lscbench.methods.registry import register
-from lscbench.mobility import straight_flight_path
-from lscbench.scenario import Scenario
-from lscbench.signal import sensing_snr, sum_rate
+from lscbench.model.channel import channel_vector, uav_channels
+from lscbench.model.constraints import collision_violations, sensing_met, speed_met
+from lscbench.model.mobility import straight_flight_path
+from lscbench.model.scenario import Scenario
+from lscbench.model.signal import sensing_snr, sum_rate
 from solvers.beams import rzf_beams
 from solvers.engine import solve_slots
 from solvers.lambda_fit import EpisodeBeams, beamform, least_slack_lambdas
@@ -139,6 +139,40 @@ def fit_episode_beams(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario, hint: 
     return least_slack_lambdas(Hc, hs, scenario, hint=hint)
 
 
+def fit_lambda(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario) -> tuple[float, list[str]]:
+    """The smallest λ that meets the average requirement in 95 % of the given train episodes' flights, with each
+    episode's regime; (0, []) under a per-slot requirement, which needs no λ. Hc (E, T, N, M), hs (E, T, N)."""
+    if per_slot_target(scenario) is not None:
+        return 0.0, []
+    beams = fit_episode_beams(Hc, hs, scenario)
+    met = np.isin(beams.regime, ("free", "binding"))
+    return smallest_covering(np.where(met, beams.lam, np.inf)), [str(r) for r in beams.regime]
+
+
+def fit_straight_lambda(scenario: Scenario, context: FitContext) -> tuple[float, list[str]]:
+    """``fit_lambda`` on straight flights of ``fit_episodes`` train episodes."""
+    if per_slot_target(scenario) is not None:
+        return 0.0, []
+    episodes = make_episodes(scenario, context.fit_episodes, seed=context.seed, split="train")
+    return fit_lambda(*straight_flight_channels(scenario, episodes), scenario)
+
+
+class EngineBeams:
+    """Each slot's beams from the engine at one λ (or the per-slot target), polished by SDR/SCA."""
+
+    def __init__(self, scenario: Scenario, lam: float) -> None:
+        self.scenario, self.lam = scenario, lam
+
+    def decide(self, state: SlotState) -> Decision:
+        s = self.scenario
+        from solvers.sca import polish  # cvxpy loads where a method needs it
+
+        Hc, hs = state.Hc[None], state.hs[None]
+        fast = solve_slots(Hc, hs, s, lam=self.lam, snr_target=per_slot_target(s))
+        polished = polish(Hc, hs, fast.W, s)
+        return Decision(polished.W[0], None, solver_status=polished.status[0])
+
+
 @register
 class SCAStraight(CausalMethod):
     """Straight flights and per-slot beams at one λ, fitted on train as the smallest λ that meets the average
@@ -151,35 +185,14 @@ class SCAStraight(CausalMethod):
         self.regimes: list[str] = []
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
-        s = scenario
-        if per_slot_target(s) is not None:
-            return []
-        episodes = make_episodes(s, context.fit_episodes, seed=context.seed, split="train")
-        beams = fit_episode_beams(*straight_flight_channels(s, episodes), s)
-        self.regimes = [str(r) for r in beams.regime]
-        met = np.isin(beams.regime, ("free", "binding"))
-        self.lam = smallest_covering(np.where(met, beams.lam, np.inf))
+        self.lam, self.regimes = fit_straight_lambda(scenario, context)
         return []
 
     def fitted_parameters(self) -> dict:
         return {"lambda": self.lam, "fit_episodes": len(self.regimes), "train_regimes": self.regimes}
 
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator):
-        return _SCAPolicy(scenario, self.lam)
-
-
-class _SCAPolicy:
-    def __init__(self, scenario: Scenario, lam: float) -> None:
-        self.scenario, self.lam = scenario, lam
-
-    def decide(self, state: SlotState) -> Decision:
-        s = self.scenario
-        from solvers.sca import polish  # cvxpy loads where a method needs it
-
-        Hc, hs = state.Hc[None], state.hs[None]
-        fast = solve_slots(Hc, hs, s, lam=self.lam, snr_target=per_slot_target(s))
-        polished = polish(Hc, hs, fast.W, s)
-        return Decision(polished.W[0], None, solver_status=polished.status[0])
+        return EngineBeams(scenario, self.lam)
 
 
 @register

@@ -6,8 +6,8 @@ import numpy as np
 
 from lscbench.methods.base import CausalMethod, Decision, Mission, SlotState
 from lscbench.methods.registry import register
-from lscbench.scenario import Scenario
-from lscbench.signal import scale_to_power
+from lscbench.model.scenario import Scenario
+from lscbench.model.signal import scale_to_power
 
 
 @register

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from lscbench.methods.base import Method
-from lscbench.scenario import ConfigError
+from lscbench.model.scenario import ConfigError
 
 _REGISTRY: dict[str, type[Method]] = {}
 

@@ -20,9 +20,9 @@ from lscbench import methods
 from lscbench.env import BatchEnv
 from lscbench.episodes import Episodes, make_episodes
 from lscbench.methods.base import CausalMethod, FitContext, Method, Mission, OracleMethod, Plan, SlotState
+from lscbench.model.record import episode_record
+from lscbench.model.scenario import Scenario
 from lscbench.profiles import Profile
-from lscbench.record import episode_record
-from lscbench.scenario import Scenario
 
 # Method randomness uses spawn-key code 2; episode streams use the split codes 0 and 1.
 METHOD_STREAM = 2

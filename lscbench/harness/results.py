@@ -22,7 +22,7 @@ from typing import Any
 
 import pandas as pd
 
-from lscbench.evaluate import Unit, UnitResult
+from lscbench.harness.evaluate import Unit, UnitResult
 from lscbench.files import atomic_write, write_json, write_text  # noqa: F401  (the harness writes through here)
 
 UNITS = "units"

@@ -1,4 +1,7 @@
-"""The reward of paper eq. 16 with the attribution of methods.md §4 and the units of methods.md §8.3."""
+"""The reward of paper eq. 16 with the attribution of methods.md §4 and the units of methods.md §8.3.
+
+The functions run on numpy arrays or torch tensors (``lscbench.model.arrays``).
+"""
 
 from __future__ import annotations
 
@@ -6,7 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lscbench.scenario import ConfigError, Scenario
+from lscbench.model.arrays import namespace
+from lscbench.model.scenario import ConfigError, Scenario
 
 
 @dataclass(frozen=True)
@@ -29,24 +33,24 @@ class RewardConfig:
             raise ConfigError(f"penalty_units: must be one of linear, db, got {self.penalty_units!r}")
 
 
-def sensing_shortfall(snr: np.ndarray, scenario: Scenario, units: str) -> np.ndarray:
+def sensing_shortfall(snr, scenario: Scenario, units: str):
     """max(0, Γ_min − average SNR) over per-slot SNRs (..., T) linear → (...), in linear or dB units."""
-    avg = np.mean(snr, axis=-1)
+    xp = namespace(snr)
+    avg = xp.mean(snr, axis=-1)
     if units == "linear":
-        return np.maximum(scenario.snr_min_lin - avg, 0.0)
+        return xp.clip(scenario.snr_min_lin - avg, min=0.0)
     with np.errstate(divide="ignore"):
-        avg_db = 10.0 * np.log10(avg)
-    return np.maximum(scenario.snr_min - avg_db, 0.0)
+        avg_db = 10.0 * xp.log10(avg)
+    return xp.clip(scenario.snr_min - avg_db, min=0.0)
 
 
-def immediate_rewards(rate: np.ndarray, collided: np.ndarray, config: RewardConfig) -> np.ndarray:
+def immediate_rewards(rate, collided, config: RewardConfig):
     """R(t), or −δ1 where slot t's move collides: (...) → (...)."""
-    return np.where(collided, -config.delta1, rate)
+    xp = namespace(rate, collided)
+    return xp.where(collided, xp.full_like(rate, -config.delta1), rate)
 
 
-def episode_rewards(
-    rate: np.ndarray, collided: np.ndarray, snr: np.ndarray, scenario: Scenario, config: RewardConfig
-) -> np.ndarray:
+def episode_rewards(rate, collided, snr, scenario: Scenario, config: RewardConfig):
     """Per-slot rewards r_0 … r_{T−1} of eq. 16 (..., T), known once the episode ends.
 
     rate: (..., T) bps/Hz; collided: bool (..., T), the move of slot t; snr: (..., T) linear.

@@ -17,8 +17,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
-from lscbench.evaluate import Unit, UnitResult, crashed_unit, run_unit
-from lscbench.scenario import ConfigError
+from lscbench.harness.evaluate import Unit, UnitResult, crashed_unit, run_unit
+from lscbench.model.scenario import ConfigError
 
 
 @dataclass(frozen=True)

@@ -72,11 +72,11 @@ class Scenario:
     # ---- constructors -------------------------------------------------------------------------------
     @classmethod
     def preset(cls, name: str) -> Scenario:
-        """Load a preset shipped in ``lscbench/presets/NAME.toml`` (``default`` or ``paper``)."""
+        """Load a preset shipped in ``lscbench/model/presets/NAME.toml`` (``default`` or ``paper``)."""
         names = preset_names()
         if name not in names:
             raise ConfigError(f"scenario: unknown preset {name!r}; allowed: {', '.join(names)} or a .toml file")
-        text = resources.files("lscbench.presets").joinpath(f"{name}.toml").read_text()
+        text = resources.files("lscbench.model.presets").joinpath(f"{name}.toml").read_text()
         return cls.from_mapping(_parse_toml(text, f"preset {name}"))
 
     @classmethod
@@ -189,7 +189,7 @@ def linear_to_db(x):
 
 def preset_names() -> list[str]:
     """Names of the presets shipped with the package."""
-    files = resources.files("lscbench.presets").iterdir()
+    files = resources.files("lscbench.model.presets").iterdir()
     return sorted(f.name.removesuffix(".toml") for f in files if f.name.endswith(".toml"))
 
 
