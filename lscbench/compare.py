@@ -299,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
             "seed": args.seed,
             "executor": args.executor,
             "statistics": dataclasses.asdict(boot),
-            "command": [sys.executable, "-m", "lscbench.compare", *(argv if argv is not None else sys.argv[1:])],
+            "command": ["python", "-m", "lscbench.compare", *(argv if argv is not None else sys.argv[1:])],
             "versions": package_versions(),
             "git_commit": git_commit(),
             "machine": machine(),

@@ -162,10 +162,11 @@ def test_a_failing_method_is_recorded_and_the_run_goes_on(monkeypatch):
     assert not any(r["feasible"] for r in result.episodes)
 
 
-def test_cuda_without_a_gpu_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("method", ["deeplsc", "apg", "apg-hybrid"])
+def test_cuda_without_a_gpu_is_refused_before_any_work(tmp_path, monkeypatch, capsys, method):
     import torch
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    assert compare.main(["--methods", "deeplsc", "--device", "cuda", "--out", str(tmp_path / "x")]) == 2
+    assert compare.main(["--methods", method, "--device", "cuda", "--out", str(tmp_path / "x")]) == 2
     assert capsys.readouterr().err.startswith("error: --device: cuda was asked for")
     assert not (tmp_path / "x").exists()
