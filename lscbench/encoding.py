@@ -59,20 +59,25 @@ def encode_state(Hc, hs, positions, scenario: Scenario, scale: StateScale, missi
     xp = namespace(Hc, hs, positions)
     batch = Hc.shape[:-2]
     Hs = hs[..., :, None] * hs[..., None, :]
-    flat = lambda a: xp.reshape(a, batch + (-1,))  # noqa: E731
+    out = xp.empty(batch + (state_dim(scenario, mission is not None),), dtype=xp.float32,
+                   device=array_device(positions))
     blocks = [
-        scale.channel * flat(xp.real(Hc)),
-        scale.channel * flat(xp.imag(Hc)),
-        scale.sensing * flat(xp.real(Hs)),
-        scale.sensing * flat(xp.imag(Hs)),
-        scale.position * flat(positions),
+        (scale.channel, xp.real(Hc)),
+        (scale.channel, xp.imag(Hc)),
+        (scale.sensing, xp.real(Hs)),
+        (scale.sensing, xp.imag(Hs)),
+        (scale.position, positions),
     ]
     if mission is not None:
         uav_end, t = mission
-        blocks.append(scale.offset * flat(uav_end - positions))
-        remaining = (scenario.n_slots - t) / scenario.n_slots
-        blocks.append(xp.full(batch + (1,), remaining, dtype=xp.float64, device=array_device(positions)))
-    return xp.astype(xp.concat(blocks, axis=-1), xp.float32)
+        blocks.append((scale.offset, uav_end - positions))
+        out[..., -1] = (scenario.n_slots - t) / scenario.n_slots
+    start = 0
+    for factor, block in blocks:  # written into slices of one array: concatenating copies were 3x slower
+        size = block.shape[-2] * block.shape[-1]
+        out[..., start : start + size] = xp.reshape(factor * block, batch + (size,))
+        start += size
+    return out
 
 
 def decode_action(y, scenario: Scenario):
@@ -86,10 +91,11 @@ def decode_action(y, scenario: Scenario):
     y = as_real(xp, y)
     batch = y.shape[:-1]
     nm, nn = n * m, n * n
-    block = lambda start, size, shape: xp.reshape(y[..., start : start + size], batch + shape)  # noqa: E731
-    Ac = block(0, nm, (n, m)) + 1j * block(nm, nm, (n, m))
-    As = block(2 * nm, nn, (n, n)) + 1j * block(2 * nm + nn, nn, (n, n))
-    A = xp.concat([Ac, As], axis=-1)
+    comm = xp.reshape(y[..., : 2 * nm], batch + (2, n, m))  # [Re A_c, Im A_c]
+    sens = xp.reshape(y[..., 2 * nm : 2 * nm + 2 * nn], batch + (2, n, n))  # [Re A_s, Im A_s]
+    A = xp.empty(batch + (n, m + n), dtype=xp.complex128, device=array_device(y))
+    A[..., :m] = comm[..., 0, :, :] + 1j * comm[..., 1, :, :]  # slices of one array: a concatenation was slower
+    A[..., m:] = sens[..., 0, :, :] + 1j * sens[..., 1, :, :]
     return scale_to_power(A, scenario.p_max_w), math.pi * y[..., 2 * nm + 2 * nn :]
 
 

@@ -50,7 +50,8 @@ def test_rollout_matches_batch_env_step_for_step(constrained, observe_mission):
         np.testing.assert_allclose(played.positions[:, t + 1].numpy(), env.positions[:, t + 1], rtol=0, atol=1e-9)
         np.testing.assert_allclose(played.rate[:, t].numpy(), info["rate"], rtol=1e-12)
         np.testing.assert_allclose(played.snr[:, t].numpy(), info["snr"], rtol=1e-12)
-    np.testing.assert_array_equal(played.collided.numpy(), env.collided)
+    flown = collided_moves(played.positions.numpy(), s.uav_altitude, episodes.target, s.d_min)
+    np.testing.assert_array_equal(flown, env.collided)
     assert played.straight.any() == constrained  # the rule did act where it applies
 
 
@@ -109,9 +110,9 @@ def test_apg_training_curves_are_deterministic_across_jobs(tmp_path):
     pd.testing.assert_frame_equal(frames[0], frames[1])
     curves = frames[0]
     assert sorted(curves["run"].unique()) == [0, 1]
-    assert not curves[curves["run"] == 0]["sum_rate"].equals(curves[curves["run"] == 1]["sum_rate"].reset_index(drop=True))
-    saved = sorted(p.parent.name for p in (tmp_path / "jobs1").rglob("weights.pt"))
-    assert len(saved) == 2
+    by_run = [curves[curves["run"] == run]["sum_rate"].to_numpy() for run in (0, 1)]
+    assert len(by_run[0]) == len(by_run[1]) and not np.array_equal(by_run[0], by_run[1])  # seeds differ
+    assert len(list((tmp_path / "jobs1").rglob("weights.pt"))) == 2
 
 
 def test_the_batch_record_is_the_harness_record_averaged():
@@ -172,7 +173,7 @@ def test_apg_hybrid_meets_its_design_requirement_on_the_flights_it_learned(monke
     hybrid = methods.get("apg-hybrid")
     records = hybrid.fit(s, FitContext(run=0, seed=0, training_episodes=4, fit_episodes=3))
     assert len(records) == 3 and hybrid.fitted_parameters()["fit_episodes"] == 3
-    design = hybrid.design(s)
+    design = hybrid.config().design(s)
     assert design.snr_min == s.snr_min + SCHEMES["apg-hybrid"].snr_margin_db
     episodes = make_episodes(s, 3, seed=0, split="train")
     with torch.no_grad():

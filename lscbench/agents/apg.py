@@ -24,13 +24,11 @@ from lscbench.model.reward import RewardConfig, sensing_shortfall
 from lscbench.model.scenario import Scenario
 
 
-def training_return(r: Rollout, scenario: Scenario, reward: RewardConfig, snr_margin_db: float = 0.0) -> torch.Tensor:
-    """Σ_t [R(t) − δ1 c̃(t)] − T δ2 · shortfall per episode (B,), c̃ the collision surrogate.
-
-    The shortfall is measured against Γ_min + ``snr_margin_db``: a margin on train buys sensing on eval.
-    """
+def training_return(r: Rollout, scenario: Scenario, reward: RewardConfig) -> torch.Tensor:
+    """Σ_t [R(t) − δ1 c̃(t)] − T δ2 · shortfall per episode (B,), c̃ the collision surrogate and the shortfall
+    measured against ``scenario``'s Γ_min (APG trains against ``AgentConfig.design``'s raised one)."""
     s = scenario
-    shortfall = sensing_shortfall(r.snr / 10.0 ** (snr_margin_db / 10.0), s, reward.penalty_units)
+    shortfall = sensing_shortfall(r.snr, s, reward.penalty_units)
     return torch.sum(r.rate - reward.delta1 * r.collision_surrogate, dim=-1) - s.n_slots * reward.delta2 * shortfall
 
 
@@ -59,13 +57,13 @@ def train_apg(actor: torch.nn.Module, optimiser: torch.optim.Optimizer, rng: np.
     """Run ``config.gradient_steps`` steps of ``optimiser`` on ``actor``, each on ``config.batch_episodes``
     episodes drawn from ``episodes`` with ``rng``; returns one record per step (``episode`` = the step)."""
     c, s = config, scenario
-    reward = c.reward()
+    reward, design = c.reward(), c.design(scenario)
     records = []
     for step in range(c.gradient_steps):
         rows = np.sort(rng.integers(0, len(episodes), size=c.batch_episodes))
         batch = episodes.select(rows)
         played = rollout(actor, s, batch, c.constrained, c.observe_mission, beams, c.collision_sharpness)
-        returns = training_return(played, s, reward, c.snr_margin_db)
+        returns = training_return(played, design, reward)
         optimiser.zero_grad()
         (-torch.mean(returns) / s.n_slots).backward()
         optimiser.step()

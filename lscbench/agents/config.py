@@ -9,7 +9,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from lscbench.model.reward import RewardConfig
-from lscbench.model.scenario import ConfigError
+from lscbench.model.scenario import ConfigError, Scenario
 
 
 @dataclass(frozen=True)
@@ -96,6 +96,11 @@ class AgentConfig:
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"{name}: must be a number in (0, inf), got {getattr(self, name)!r}")
         self.reward()
+
+    def design(self, scenario: Scenario) -> Scenario:
+        """``scenario`` with Γ_min raised by ``snr_margin_db``: the requirement APG's training return and
+        ``apg-hybrid``'s λ fits aim at, so that meeting it on train leaves a margin on eval."""
+        return scenario.replace(snr_min=scenario.snr_min + self.snr_margin_db)
 
     def reward(self) -> RewardConfig:
         """The reward settings of eq. 16."""

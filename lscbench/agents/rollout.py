@@ -15,7 +15,7 @@ import torch
 from lscbench.encoding import decode_action, encode_state, state_scale
 from lscbench.episodes import Episodes
 from lscbench.model.channel import channel_vector, uav_channels
-from lscbench.model.constraints import collision_surrogate, collision_violations
+from lscbench.model.constraints import collision_surrogate
 from lscbench.model.mobility import move_uavs, must_fly_straight
 from lscbench.model.scenario import Scenario
 from lscbench.model.signal import sensing_snr, sum_rate
@@ -30,7 +30,7 @@ class Rollout:
 
     positions u(0 … T) (B, T+1, M, 2) m; W (B, T, N, M+N) complex; rate (B, T) bps/Hz; snr (B, T) linear;
     states S(0 … T−1) float32 (B, T, state_dim); straight (B, T, M) bool, where the rule overrode the policy;
-    collided (B, T) bool for the move of each slot; collision_surrogate (B, T), its smooth stand-in.
+    collision_surrogate (B, T), the smooth stand-in for the collisions of each slot's move.
     """
 
     positions: torch.Tensor
@@ -39,7 +39,6 @@ class Rollout:
     snr: torch.Tensor
     states: torch.Tensor
     straight: torch.Tensor
-    collided: torch.Tensor
     collision_surrogate: torch.Tensor
 
 
@@ -89,7 +88,6 @@ def rollout(
     positions_t = torch.stack(positions, dim=1)
     Hc_t = torch.stack(Hcs, dim=1)
     W_t = beams(Hc_t.detach(), hs[:, :-1]) if beams is not None else torch.stack(Ws, dim=1)
-    moved_to, target_then = positions_t[:, 1:], target[:, 1:]
     return Rollout(
         positions=positions_t,
         W=W_t,
@@ -97,6 +95,5 @@ def rollout(
         snr=sensing_snr(hs[:, :-1], W_t, s.noise_gbs_w, s.sensing_gain_lin),
         states=torch.stack(states, dim=1),
         straight=torch.stack(straights, dim=1),
-        collided=collision_violations(moved_to.detach(), s.uav_altitude, target_then, s.d_min) > 0,
-        collision_surrogate=collision_surrogate(moved_to, s.uav_altitude, target_then, s.d_min, sharpness),
+        collision_surrogate=collision_surrogate(positions_t[:, 1:], s.uav_altitude, target[:, 1:], s.d_min, sharpness),
     )

@@ -41,16 +41,17 @@ class LearningMethod(CausalMethod):
         config = self.config()
         return config.gradient_steps if config.algorithm == "apg" else training_episodes
 
-    def beamformer(self, scenario: Scenario, context: FitContext):
-        """The beams of training rollouts chosen outside the actor (``rollout.Beamformer``), or None."""
-        return None
-
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
+        return self.train(scenario, context)
+
+    def train(self, scenario: Scenario, context: FitContext, beams=None) -> list[dict]:
+        """Train ``self.agent`` on the profile's train episodes; ``beams`` (a ``rollout.Beamformer``) chooses the
+        beams of APG's training rollouts when the config's come from the engine."""
         from lscbench.agents import train_agent  # torch loads here, not when the methods are listed
 
         episodes = make_episodes(scenario, context.training_episodes, seed=context.seed, split="train")
         self.agent, records = train_agent(scenario, self.config(), episodes, context.seed, context.device,
-                                          context.on_training_episode, self.beamformer(scenario, context))
+                                          context.on_training_episode, beams)
         return records
 
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> "LearnedPolicy":
@@ -70,6 +71,21 @@ class LearnedPolicy:
 
     def decide(self, state: SlotState) -> Decision:
         return Decision(*self.greedy.act(state.t, state.Hc, state.hs, state.positions))
+
+
+def engine_beamformer(design: Scenario, lam: float):
+    """A ``rollout.Beamformer``: the engine's unpolished beams at ``lam`` for detached torch channels."""
+    import torch
+
+    target = per_slot_target(design)
+
+    def engine(Hc: torch.Tensor, hs: torch.Tensor) -> torch.Tensor:
+        batch = Hc.shape[:-2]
+        fast = solve_slots(Hc.reshape(-1, *Hc.shape[-2:]).cpu().numpy(), hs.reshape(-1, hs.shape[-1]).cpu().numpy(),
+                           design, lam=lam, snr_target=target)
+        return torch.as_tensor(fast.W.reshape(batch + fast.W.shape[-2:]), device=Hc.device)
+
+    return engine
 
 
 class HybridPolicy:
@@ -100,40 +116,22 @@ class APGHybrid(LearningMethod):
         self.lam, self.regimes = 0.0, []
         self.training_lam = 0.0
 
-    def design(self, scenario: Scenario) -> Scenario:
-        """The scenario the engine designs for: Γ_min + ``snr_margin_db``."""
-        return scenario.replace(snr_min=scenario.snr_min + self.config().snr_margin_db)
-
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         import torch
 
         from lscbench.agents.rollout import rollout
 
-        records = super().fit(scenario, context)
-        self.training_lam = self.lam
         c = self.config()
+        design = c.design(scenario)
+        self.training_lam, _ = fit_straight_lambda(design, context)
+        records = self.train(scenario, context, engine_beamformer(design, self.training_lam))
         episodes = make_episodes(scenario, context.fit_episodes, seed=context.seed, split="train")
         with torch.no_grad():
             flown = rollout(self.agent.actor, scenario, episodes, c.constrained, c.observe_mission).positions
         Hc = uav_channels(flown[:, :-1].cpu().numpy(), scenario)
         hs = channel_vector(episodes.target[:, :-1], scenario)
-        self.lam, self.regimes = fit_lambda(Hc, hs, self.design(scenario))
+        self.lam, self.regimes = fit_lambda(Hc, hs, design)
         return records
-
-    def beamformer(self, scenario: Scenario, context: FitContext):
-        import torch
-
-        design = self.design(scenario)
-        self.lam, self.regimes = fit_straight_lambda(design, context)
-        target = per_slot_target(design)
-
-        def engine(Hc: torch.Tensor, hs: torch.Tensor) -> torch.Tensor:
-            batch = Hc.shape[:-2]
-            fast = solve_slots(Hc.reshape(-1, *Hc.shape[-2:]).cpu().numpy(), hs.reshape(-1, hs.shape[-1]).cpu().numpy(),
-                               design, lam=self.lam, snr_target=target)
-            return torch.as_tensor(fast.W.reshape(batch + fast.W.shape[-2:]), device=Hc.device)
-
-        return engine
 
     def fitted_parameters(self) -> dict:
         return {"lambda": self.lam, "training_lambda": self.training_lam, "fit_episodes": len(self.regimes),
@@ -142,7 +140,7 @@ class APGHybrid(LearningMethod):
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> HybridPolicy:
         if self.agent is None:
             raise RuntimeError(f"{self.name}: start_episode before fit")
-        return HybridPolicy(self.agent.policy(mission.uav_end), EngineBeams(self.design(scenario), self.lam))
+        return HybridPolicy(self.agent.policy(mission.uav_end), EngineBeams(self.config().design(scenario), self.lam))
 
 
 def _register_scheme(scheme: str) -> type[LearningMethod]:

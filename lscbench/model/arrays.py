@@ -9,8 +9,11 @@ from __future__ import annotations
 from typing import Any
 
 import array_api_compat
-import array_api_compat.numpy as numpy_namespace
 import numpy as np
+
+# numpy 2.1 and later implement the array API standard themselves: their functions, without array-api-compat's
+# per-call wrappers, keep the env's per-slot loop as fast as it was in plain numpy.
+numpy_namespace = np
 
 # What reads as numpy without asking array-api-compat: the harness's hot loops pass only these.
 _NUMPY_OR_PLAIN = (np.ndarray, np.generic, int, float, complex, list, tuple)
@@ -18,7 +21,10 @@ _NUMPY_OR_PLAIN = (np.ndarray, np.generic, int, float, complex, list, tuple)
 
 def namespace(*values: Any):
     """The array namespace of the array-valued arguments; numpy's when none is an array."""
-    if all(isinstance(v, _NUMPY_OR_PLAIN) for v in values):
+    for v in values:
+        if not isinstance(v, _NUMPY_OR_PLAIN):
+            break
+    else:
         return numpy_namespace
     arrays = [v for v in values if array_api_compat.is_array_api_obj(v)]
     return array_api_compat.array_namespace(*arrays) if arrays else numpy_namespace

@@ -33,12 +33,15 @@ def path_gain(distance, scenario: Scenario):
 
 
 def steering_vector(cos_psi, n_antennas: int, spacing: float):
-    """ULA steering vector c_n = exp(j 2π (d/λ) n cos ψ), n = 0 … N−1: (...) → complex (..., N)."""
+    """ULA steering vector c_n = exp(j 2π (d/λ) n cos ψ), n = 0 … N−1: (...) → complex (..., N).
+
+    Built as powers of the inter-element phasor, which costs one complex exponential per node, not per antenna.
+    """
     xp = namespace(cos_psi)
     cos_psi = as_real(xp, cos_psi)
-    n = xp.arange(n_antennas, dtype=xp.float64, device=array_device(cos_psi))
-    phase = (2.0 * math.pi * spacing) * cos_psi[..., None] * n
-    return xp.exp(1j * phase)
+    phasor = xp.exp(1j * (2.0 * math.pi * spacing) * cos_psi)
+    factors = xp.broadcast_to(phasor[..., None], cos_psi.shape + (n_antennas - 1,))
+    return xp.cumulative_prod(factors, axis=-1, include_initial=True)
 
 
 def channel_vector(xyz, scenario: Scenario):

@@ -8,6 +8,8 @@ torch tensors (``lscbench.model.arrays``).
 from __future__ import annotations
 
 
+import functools
+
 from lscbench.model.arrays import namespace
 from lscbench.model.channel import uav_xyz
 from lscbench.model.signal import total_power
@@ -31,15 +33,19 @@ def target_distances(positions, altitude: float, target):
     return xp.linalg.vector_norm(uav_xyz(positions, altitude) - target[..., None, :], axis=-1)
 
 
+@functools.cache
+def _pairs(m: int) -> tuple[list[int], list[int]]:
+    """The first and second indices of the unordered pairs i < j of m UAVs."""
+    return [i for i in range(m) for _ in range(i + 1, m)], [j for i in range(m) for j in range(i + 1, m)]
+
+
 def _squared_separations(positions, altitude: float, target):
     """Squared distances of the unordered UAV pairs (..., M(M−1)/2) and of each UAV to the target (..., M).
 
     All UAVs fly at ``altitude``, so UAV–UAV distances are horizontal; squared distances avoid square roots.
     """
     xp = namespace(positions, target)
-    m = positions.shape[-2]
-    first = [i for i in range(m) for _ in range(i + 1, m)]
-    second = [j for i in range(m) for j in range(i + 1, m)]
+    first, second = _pairs(positions.shape[-2])
     pair = positions[..., first, :] - positions[..., second, :]
     to_target = positions - target[..., None, :2]
     dz2 = (altitude - target[..., 2:3]) ** 2

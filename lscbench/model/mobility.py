@@ -31,7 +31,7 @@ def straight_step(u, u_end, speed: float):
     dist = xp.linalg.vector_norm(offset, axis=-1, keepdims=True)
     arrives = dist <= speed
     moved = u + speed * offset / xp.where(arrives, xp.ones_like(dist), dist)
-    return xp.where(arrives, xp.broadcast_to(u_end, moved.shape), moved)
+    return xp.where(arrives, u_end, moved)
 
 
 def straight_flight_path(u_start, u_end, n_slots: int, speed: float):
@@ -54,7 +54,7 @@ def slots_needed(u, u_end, speed: float):
     """k = ⌈‖u − u^F‖ / v − 1e−9⌉, the fewest slots to reach u^F: (..., 2) → int (...)."""
     xp = namespace(u, u_end)
     dist = xp.linalg.vector_norm(u - u_end, axis=-1)
-    return xp.astype(xp.clip(xp.ceil(dist / speed - CEIL_TOLERANCE), min=0), xp.int64)
+    return xp.astype(xp.ceil(dist / speed - CEIL_TOLERANCE), xp.int64)  # dist ≥ 0: the ceiling is ≥ −0
 
 
 def must_fly_straight(u, u_end, t: int, n_slots: int, speed: float):

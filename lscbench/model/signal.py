@@ -30,7 +30,7 @@ def scale_to_power(A, p_max: float):
     norm2 = total_power(A)
     nonzero = norm2 > 0
     factor = xp.sqrt(p_max / xp.where(nonzero, norm2, xp.ones_like(norm2))) * xp.astype(nonzero, norm2.dtype)
-    return A * xp.astype(factor, A.dtype)[..., None, None]
+    return A * factor[..., None, None]
 
 
 def received_gains(Hc, W):
