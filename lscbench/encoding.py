@@ -1,7 +1,11 @@
-"""The learning interface of the model: state encoding and action decoding (methods.md §4).
+"""The learning interface of the model: state encoding and action decoding (methods.md §4, §9).
 
 State S(t) = [Re H_c, Im H_c, Re H_s, Im H_s, U(t)], flattened row-major and scaled by fixed constants of the
 scenario so that typical entries are O(1). Actor outputs y ∈ [−1, 1]^(2NM+2N²+M) decode to W and headings.
+
+``Formulation`` holds the options of what a learner sees and how its action is read (methods.md §9): the
+mission features, a time feature, and the beams as coefficients on the channels' span instead of W itself.
+Its defaults are the paper's formulation.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import numpy as np
 from lscbench.model.arrays import array_device, as_real, namespace
 from lscbench.model.channel import distance_to_gbs, path_gain
 from lscbench.model.mobility import wrap_angle
-from lscbench.model.scenario import Scenario
+from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.model.signal import scale_to_power
 
 
@@ -44,22 +48,29 @@ def state_scale(scenario: Scenario) -> StateScale:
     )
 
 
-def state_dim(scenario: Scenario, observe_mission: bool = False) -> int:
-    """Length of the encoded state: 2NM + 2N² + 2M, plus 2M + 1 with ``observe_mission``."""
+def state_dim(scenario: Scenario, observe_mission: bool = False, time_feature: bool = False) -> int:
+    """Length of the encoded state: 2NM + 2N² + 2M, plus 2M offsets with ``observe_mission``, plus the time
+    feature (T − t)/T with either option (once)."""
     n, m = scenario.n_antennas, scenario.n_uavs
-    return 2 * n * m + 2 * n * n + 2 * m + (2 * m + 1 if observe_mission else 0)
+    return 2 * n * m + 2 * n * n + 2 * m + (2 * m if observe_mission else 0) + int(observe_mission or time_feature)
 
 
-def encode_state(Hc, hs, positions, scenario: Scenario, scale: StateScale, mission=None):
+def time_feature(t: int, n_slots: int) -> float:
+    """(T − t)/T: the share of the episode left at slot t, 1 at its start."""
+    return (n_slots - t) / n_slots
+
+
+def encode_state(Hc, hs, positions, scenario: Scenario, scale: StateScale, mission=None, t: int | None = None):
     """Encode S(t) as float32 (..., state_dim), on numpy arrays or torch tensors (differentiable on torch).
 
     Hc: complex (..., N, M); hs: complex (..., N); positions U(t): (..., M, 2) m.
-    ``mission`` = (uav_end (..., M, 2), t) appends the offsets u^F − u(t) and (T − t)/T (``observe_mission``).
+    ``mission`` = (uav_end (..., M, 2), t) appends the offsets u^F − u(t) and (T − t)/T (``observe_mission``);
+    ``t`` alone appends (T − t)/T (the time feature).
     """
     xp = namespace(Hc, hs, positions)
     batch = Hc.shape[:-2]
     Hs = hs[..., :, None] * hs[..., None, :]
-    out = xp.empty(batch + (state_dim(scenario, mission is not None),), dtype=xp.float32,
+    out = xp.empty(batch + (state_dim(scenario, mission is not None, t is not None),), dtype=xp.float32,
                    device=array_device(positions))
     blocks = [
         (scale.channel, xp.real(Hc)),
@@ -71,7 +82,8 @@ def encode_state(Hc, hs, positions, scenario: Scenario, scale: StateScale, missi
     if mission is not None:
         uav_end, t = mission
         blocks.append((scale.offset, uav_end - positions))
-        out[..., -1] = (scenario.n_slots - t) / scenario.n_slots
+    if t is not None:
+        out[..., -1] = time_feature(t, scenario.n_slots)
     start = 0
     for factor, block in blocks:  # written into slices of one array: concatenating copies were 3x slower
         size = block.shape[-2] * block.shape[-1]
@@ -99,8 +111,98 @@ def decode_action(y, scenario: Scenario):
     return scale_to_power(A, scenario.p_max_w), math.pi * y[..., 2 * nm + 2 * nn :]
 
 
+def span_action_dim(scenario: Scenario) -> int:
+    """Length of a span action: Re C and Im C of the (M+1)×(M+1) coefficients, then M headings."""
+    m = scenario.n_uavs
+    return 2 * (m + 1) ** 2 + m
+
+
+def span_basis(Hc, hs):
+    """[conj(H_c), conj(h_s)] with unit-norm columns, the matched beams of each UAV and of the target:
+    H_c (..., N, M), h_s (..., N) complex → (..., N, M+1). (The gains are h^T w, so conj(h) is matched.)"""
+    xp = namespace(Hc, hs)
+    basis = xp.conj(xp.concat([Hc, hs[..., None]], axis=-1))
+    norms = xp.sqrt(xp.sum(xp.real(basis) ** 2 + xp.imag(basis) ** 2, axis=-2, keepdims=True))
+    return basis / xp.where(norms > 0, norms, xp.ones_like(norms))
+
+
+def span_to_direct(y, Hc, hs, scenario: Scenario):
+    """A span action y (..., 2(M+1)² + M) → the direct action (..., 2NM+2N²+M) it stands for (methods.md §9).
+
+    y holds Re C then Im C, C (M+1)×(M+1) row-major, rows over the ``span_basis`` columns and columns over the
+    streams: W_c = B C[:, :M], the sensing stream W_s = [B C[:, M], 0 …] (rank one, which the span admits),
+    headings as in the direct layout. The beam part is divided by its Frobenius norm, so every entry is in
+    [−1, 1]; ``decode_action`` then scales it to P_max, as for a direct action.
+    """
+    n, m = scenario.n_antennas, scenario.n_uavs
+    xp = namespace(y, Hc, hs)
+    y = as_real(xp, y)
+    batch = y.shape[:-1]
+    k = (m + 1) ** 2
+    coefficients = xp.reshape(y[..., :k], batch + (m + 1, m + 1)) + 1j * xp.reshape(y[..., k : 2 * k],
+                                                                                      batch + (m + 1, m + 1))
+    A = span_basis(Hc, hs) @ coefficients  # (..., N, M+1): the M UAV streams, then the sensing stream
+    norm = xp.sqrt(xp.sum(xp.real(A) ** 2 + xp.imag(A) ** 2, axis=(-2, -1)))
+    A = A / xp.where(norm > 0, norm, xp.ones_like(norm))[..., None, None]
+    out = xp.zeros(batch + (scenario.action_dim,), dtype=y.dtype, device=array_device(y))
+    nm = n * m
+    out[..., :nm] = xp.reshape(xp.real(A[..., :m]), batch + (nm,))
+    out[..., nm : 2 * nm] = xp.reshape(xp.imag(A[..., :m]), batch + (nm,))
+    nn = n * n  # column 0 of A_s, row-major N×N, is every N-th entry; the rest of W_s stays zero
+    out[..., 2 * nm : 2 * nm + nn : n] = xp.real(A[..., m])
+    out[..., 2 * nm + nn : 2 * nm + 2 * nn : n] = xp.imag(A[..., m])
+    out[..., 2 * nm + 2 * n * n :] = y[..., 2 * k :]
+    return out
+
+
+def stored_action(y, headings, n_beam: int) -> np.ndarray:
+    """The action as applied (methods.md §4), in the learner's action layout: the beam part y[:n_beam] at unit
+    norm (for direct actions this is W/√P_max), then the flown headings as wrap(a)/π.
+
+    y: (..., action_dim) actor outputs as played; headings: (..., M) rad, as flown (straight flights included).
+    """
+    beams = y[..., :n_beam]
+    norm = np.linalg.norm(beams, axis=-1, keepdims=True)
+    return np.concatenate([beams / np.maximum(norm, 1e-12), wrap_angle(headings) / np.pi], axis=-1)
+
+
+@dataclass(frozen=True)
+class Formulation:
+    """What a learner observes and how its action is read (methods.md §9); the defaults are the paper's."""
+
+    observe_mission: bool = False
+    """Append each UAV's offset to its destination, and the time feature (``deeplsc-mission``)."""
+    time_feature: bool = False
+    """Append (T − t)/T: with γ = 1 the value of a state depends on the slots left."""
+    action_space: str = "direct"
+    """``direct`` (the entries of W, paper eq. 19) or ``span`` (coefficients on the channels' span)."""
+
+    def __post_init__(self) -> None:
+        if self.action_space not in ("direct", "span"):
+            raise ConfigError(f"action_space: must be one of direct, span, got {self.action_space!r}")
+
+    def state_dim(self, scenario: Scenario) -> int:
+        return state_dim(scenario, self.observe_mission, self.time_feature)
+
+    def action_dim(self, scenario: Scenario) -> int:
+        return span_action_dim(scenario) if self.action_space == "span" else scenario.action_dim
+
+    def observe(self, Hc, hs, positions, t: int, uav_end, scenario: Scenario, scale: StateScale):
+        """S(t) as this formulation encodes it (``encode_state``'s shapes), on numpy or torch."""
+        mission = (uav_end, t) if self.observe_mission else None
+        return encode_state(Hc, hs, positions, scenario, scale, mission, t if self.time_feature else None)
+
+    def decode(self, y, Hc, hs, scenario: Scenario):
+        """Action y (..., action_dim) → W (..., N, M+N) at P_max and headings (..., M) rad; H_c (..., N, M) and
+        h_s (..., N) are the slot's channels, which span actions are coefficients on."""
+        if self.action_space == "span":
+            y = span_to_direct(y, Hc, hs, scenario)
+        return decode_action(y, scenario)
+
+
 def encode_applied_action(W: np.ndarray, headings: np.ndarray, scenario: Scenario) -> np.ndarray:
-    """The stored action (methods.md §4): W/√P_max in the decoding layout, then wrap(a)/π → (..., action_dim).
+    """The stored direct action (methods.md §4): W/√P_max in the decoding layout, then wrap(a)/π →
+    (..., action_dim).
 
     W: complex (..., N, M+N); headings: (..., M) rad, as flown (straight-flight ones included).
     """

@@ -2,22 +2,27 @@
 
 Slot t uses u(t), q(t) and W(t); the heading chosen in slot t moves the UAVs to u(t+1) (system-model §1).
 Both environments share one implementation of the dynamics, the one in ``BatchEnv``.
+
+The formulation options beyond the paper (methods.md §9) are ``BatchEnv`` options (an ``encoding.Formulation``
+and ``RewardConfig.sensing_attribution``) and, for Gymnasium learners, the wrappers ``TimeFeature``,
+``SpanBeams`` and ``SlotSensingPenalty`` around ``LSCEnv``, which call the same functions.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from lscbench.encoding import decode_action, encode_state, state_dim, state_scale
+from lscbench.encoding import Formulation, span_action_dim, span_to_direct, state_dim, state_scale, time_feature
 from lscbench.episodes import Episodes, make_episodes
 from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.constraints import collision_violations
 from lscbench.model.mobility import move_uavs, must_fly_straight
-from lscbench.model.reward import RewardConfig, episode_rewards, immediate_rewards, sensing_shortfall
-from lscbench.model.scenario import Scenario
+from lscbench.model.reward import RewardConfig, episode_rewards, immediate_rewards, step_sensing_penalty
+from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.model.signal import sensing_snr, sum_rate
 
 
@@ -33,17 +38,17 @@ class BatchEnv:
         self,
         scenario: Scenario,
         episodes: Episodes,
-        constrained: bool = True,
+        straight_rule: bool = True,
         reward: RewardConfig = RewardConfig(),
-        observe_mission: bool = False,
+        formulation: Formulation = Formulation(),
     ) -> None:
         self.scenario = scenario
         self.episodes = episodes
-        self.constrained = constrained
+        self.straight_rule = straight_rule
         self.reward_config = reward
-        self.observe_mission = observe_mission
+        self.formulation = formulation
         self.scale = state_scale(scenario)
-        self.obs_dim = state_dim(scenario, observe_mission)
+        self.obs_dim = formulation.state_dim(scenario)
         self._hs = channel_vector(episodes.target, scenario)  # (B, T+1, N): the target path is exogenous
         self.t = -1
 
@@ -71,8 +76,8 @@ class BatchEnv:
         return self._Hc, self._hs[:, self.t], self.positions[:, self.t]
 
     def step(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, dict[str, Any]]:
-        """Step with actor outputs y (B, 2NM+2N²+M), decoded as methods.md §4 says."""
-        W, headings = decode_action(y, self.scenario)
+        """Step with actions y (B, action_dim), decoded as the formulation says (methods.md §4, §9)."""
+        W, headings = self.formulation.decode(y, self._Hc, self._hs[:, self.t], self.scenario)
         return self.step_decoded(W, headings)
 
     def step_decoded(
@@ -80,10 +85,10 @@ class BatchEnv:
     ) -> tuple[np.ndarray, np.ndarray, bool, dict[str, Any]]:
         """Step with beamformers W (B, N, M+N) and headings (B, M) rad; ``None`` flies every UAV straight.
 
-        The straight-flight rule overrides headings when the environment is constrained.
+        The straight-flight rule overrides headings when ``straight_rule`` is on.
         Returns S(t+1) (B, obs_dim), the step rewards (B,), whether the episodes ended, and an info dict.
-        The step reward is R(t), or −δ1 for a move that collides; the last step also carries
-        −T·δ2·shortfall, so the undiscounted return equals Σ_t r_t of eq. 16.
+        The step reward is R(t), or −δ1 for a move that collides, less ``step_sensing_penalty``: with the paper's
+        attribution the last step carries −T·δ2·shortfall, so the undiscounted return equals Σ_t r_t of eq. 16.
         """
         s, t = self.scenario, self.t
         if not 0 <= t < s.n_slots:
@@ -92,7 +97,7 @@ class BatchEnv:
         if headings is None:
             headings = np.zeros(u.shape[:-1])
             straight = np.ones(u.shape[:-1], dtype=bool)
-        elif self.constrained:
+        elif self.straight_rule:
             straight = must_fly_straight(u, u_end, t, s.n_slots, s.uav_speed)
         else:
             straight = np.zeros(u.shape[:-1], dtype=bool)
@@ -106,24 +111,23 @@ class BatchEnv:
         self.t = t + 1
         self._Hc = uav_channels(new_u, s)
 
-        reward = immediate_rewards(rate, collided, self.reward_config)
+        done = self.t == s.n_slots
+        cfg = self.reward_config
+        reward = immediate_rewards(rate, collided, cfg) - step_sensing_penalty(self.snr[:, : t + 1], done, s, cfg)
         info: dict[str, Any] = {
             "rate": rate,
             "snr": snr,
             "collided": collided,
             "straight": straight,
         }
-        done = self.t == s.n_slots
         if done:
-            cfg = self.reward_config
-            reward = reward - s.n_slots * cfg.delta2 * sensing_shortfall(self.snr, s, cfg.penalty_units)
             info["slot_rewards"] = episode_rewards(self.rate, self.collided, self.snr, s, cfg)
         return self._observe(), reward, done, info
 
     def _observe(self) -> np.ndarray:
         t = self.t
-        mission = (self.episodes.uav_end, t) if self.observe_mission else None
-        return encode_state(self._Hc, self._hs[:, t], self.positions[:, t], self.scenario, self.scale, mission)
+        return self.formulation.observe(self._Hc, self._hs[:, t], self.positions[:, t], t, self.episodes.uav_end,
+                                        self.scenario, self.scale)
 
 
 class LSCEnv(gym.Env):
@@ -131,8 +135,10 @@ class LSCEnv(gym.Env):
 
     Observation: S(t) scaled, float32. Action: y ∈ [−1, 1]^(2NM+2N²+M) (methods.md §4).
     ``reset(seed=...)`` draws an episode number from the env's generator and builds that episode of ``split``
-    under base seed ``episode_seed`` through ``make_episodes``; ``options={"episode": (episodes, i)}`` replays
-    row i of a given ``Episodes``. The final ``info`` holds ``slot_rewards``, the per-slot rewards of eq. 16.
+    under base seed ``episode_seed`` through ``make_episodes``; given ``episodes``, each reset plays the next of
+    them instead, in order and then again from the first (a learner's train episodes); ``options={"episode":
+    (episodes, i)}`` replays row i of a given ``Episodes``. The final ``info`` holds ``slot_rewards``, the
+    per-slot rewards of eq. 16.
     """
 
     metadata = {"render_modes": []}
@@ -140,18 +146,21 @@ class LSCEnv(gym.Env):
     def __init__(
         self,
         scenario: Scenario | str = "default",
-        constrained: bool = True,
+        straight_rule: bool = True,
         split: str = "train",
         episode_seed: int = 0,
         reward: RewardConfig = RewardConfig(),
         observe_mission: bool = False,
+        episodes: Episodes | None = None,
     ) -> None:
         self.scenario = Scenario.from_name_or_path(scenario) if isinstance(scenario, str) else scenario
-        self.constrained = constrained
+        self.straight_rule = straight_rule
         self.split = split
         self.episode_seed = episode_seed
         self.reward_config = reward
-        self.observe_mission = observe_mission
+        self.formulation = Formulation(observe_mission=observe_mission)
+        self.episodes = episodes
+        self.played = 0
         dim = state_dim(self.scenario, observe_mission)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self.scenario.action_dim,), dtype=np.float32)
@@ -162,12 +171,22 @@ class LSCEnv(gym.Env):
         if options and "episode" in options:
             episodes, i = options["episode"]
             episode = episodes.select([i])
+        elif self.episodes is not None:
+            episode = self.episodes.select([self.played % len(self.episodes)])
+            self.played += 1
         else:
             number = int(self.np_random.integers(0, 2**31 - 1))
             episode = make_episodes(self.scenario, 1, seed=self.episode_seed, split=self.split, first=number)
-        self._core = BatchEnv(self.scenario, episode, self.constrained, self.reward_config, self.observe_mission)
+        self._core = BatchEnv(self.scenario, episode, self.straight_rule, self.reward_config, self.formulation)
         obs = self._core.reset()[0]
         return obs, {"episode_hash": episode.hash(0), "episode": int(episode.index[0])}
+
+    @property
+    def core(self) -> BatchEnv:
+        """The ``BatchEnv`` (a batch of one) playing the current episode."""
+        if self._core is None:
+            raise RuntimeError("LSCEnv: no episode before reset()")
+        return self._core
 
     def step(self, action):
         if self._core is None:
@@ -175,3 +194,53 @@ class LSCEnv(gym.Env):
         obs, reward, done, info = self._core.step(np.asarray(action, dtype=float)[None])
         info = {key: value[0] for key, value in info.items()}
         return obs[0], float(reward[0]), done, False, info
+
+
+def _core(env: gym.Env) -> BatchEnv:
+    return env.unwrapped.core
+
+
+class TimeFeature(gym.ObservationWrapper):
+    """Appends (T − t)/T to the observation, as ``Formulation(time_feature=True)`` does in ``BatchEnv``."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        if env.unwrapped.formulation.observe_mission:
+            raise ConfigError("time_feature: already part of observe_mission's features")
+        low = np.append(env.observation_space.low, -np.inf).astype(np.float32)
+        self.observation_space = gym.spaces.Box(low, -low, dtype=np.float32)
+
+    def observation(self, observation):
+        core = _core(self.env)
+        return np.append(observation, np.float32(time_feature(core.t, core.scenario.n_slots)))
+
+
+class SpanBeams(gym.ActionWrapper):
+    """Actions as coefficients on the channels' span (``encoding.span_to_direct``), as
+    ``Formulation(action_space="span")`` reads them in ``BatchEnv``."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        dim = span_action_dim(env.unwrapped.scenario)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(dim,), dtype=np.float32)
+
+    def action(self, action):
+        core = _core(self.env)
+        Hc, hs, _ = core.current_state()
+        return span_to_direct(np.asarray(action, dtype=float)[None], Hc, hs, core.scenario)[0]
+
+
+class SlotSensingPenalty(gym.Wrapper):
+    """Pays every slot its own sensing shortfall instead of the episode-average one at the end, as
+    ``RewardConfig(sensing_attribution="slot")`` does in ``BatchEnv``; ``slot_rewards`` follow suit."""
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        core = _core(self.env)
+        paid, dense = core.reward_config, dataclasses.replace(core.reward_config, sensing_attribution="slot")
+        snr, s = core.snr[:, : core.t], core.scenario
+        reward += float(step_sensing_penalty(snr, terminated, s, paid)[0]
+                        - step_sensing_penalty(snr, terminated, s, dense)[0])
+        if terminated:
+            info["slot_rewards"] = episode_rewards(core.rate, core.collided, core.snr, s, dense)[0]
+        return observation, reward, terminated, truncated, info

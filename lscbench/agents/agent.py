@@ -18,15 +18,15 @@ import torch
 from lscbench.agents.apg import train_apg
 from lscbench.agents.augment import action_index, draw_permutations, n_permutations, state_feature_index
 from lscbench.agents.config import AgentConfig
-from lscbench.agents.networks import Actor, Critic, initialise
+from lscbench.agents.networks import Actor, Critic, ValueNet, initialise
 from lscbench.agents.replay import EpisodeReplay, SequenceBatch, TransitionReplay, augmented
 from lscbench.agents.rollout import Beamformer
-from lscbench.agents.updates import AC2Nets, DDPGNets, TensorBatch, ac2_update, ddpg_update
-from lscbench.encoding import decode_action, encode_applied_action, encode_state, state_dim, state_scale
+from lscbench.agents.updates import AC2Nets, DDPGNets, DDPGSettings, TensorBatch, ac2_update, ddpg_update
+from lscbench.encoding import encode_applied_action, state_scale, stored_action
 from lscbench.env import BatchEnv
 from lscbench.episodes import Episodes
 from lscbench.files import atomic_write, write_json
-from lscbench.model.record import episode_record
+from lscbench.model.record import episode_record, episode_records
 from lscbench.model.scenario import ConfigError, Scenario
 
 # Spawn-key code of the agent's streams under the training seed (0, 1: episode splits; 2: harness methods).
@@ -40,8 +40,9 @@ class Agent:
         self.scenario, self.config, self.seed = scenario, config, seed
         self.device = torch.device(device)
         s, c = scenario, config
-        self.state_dim = state_dim(s, c.observe_mission)
-        self.action_dim = s.action_dim
+        self.formulation = c.formulation()
+        self.state_dim = self.formulation.state_dim(s)
+        self.action_dim = self.formulation.action_dim(s)
         self.n_beam = self.action_dim - s.n_uavs
         self.scale = state_scale(s)
         init_seq, run_seq = np.random.SeedSequence(seed, spawn_key=(AGENT_STREAM,)).spawn(2)
@@ -53,9 +54,10 @@ class Agent:
         self.actor = Actor(self.state_dim, self.action_dim, c.hidden)
         initialise(self.actor, generator)
         self.actor.to(self.device)
-        self.critic: Critic | None = None  # APG learns without one
+        self.critic: Critic | ValueNet | None = None  # APG learns without one
         if c.algorithm != "apg":
-            self.critic = Critic(self.state_dim, self.action_dim if c.algorithm == "ddpg" else 0, c.hidden)
+            self.critic = (Critic(self.state_dim, self.action_dim, c.hidden) if c.algorithm == "ddpg"
+                           else ValueNet(self.state_dim, c.hidden))
             initialise(self.critic, generator)
             self.critic.to(self.device)
         actor_params = list(self.actor.parameters())
@@ -91,16 +93,23 @@ class Agent:
         return c.noise_var_init * c.noise_decay_rate**k
 
     def explore(self, y: np.ndarray) -> np.ndarray:
-        """The exploratory action: y + d, d ~ N(0, σ²_k) (DDPG), or a Gaussian draw around y (AC2)."""
+        """The exploratory action: y + d, d ~ N(0, σ²_k) (DDPG), or a Gaussian draw around y (AC2).
+
+        With ``noise_relative`` the beam entries' std is σ_k times the rms of y's beam part, row by row.
+        """
         if self.config.algorithm == "ddpg":
             std = np.sqrt(self.noise_variance())
+            if self.config.noise_relative:
+                rms = np.sqrt(np.mean(np.square(y[:, : self.n_beam]), axis=-1, keepdims=True))
+                std = np.concatenate([np.broadcast_to(std * rms, (len(y), self.n_beam)),
+                                      np.full((len(y), y.shape[1] - self.n_beam), std)], axis=1)
         else:
             std = self.log_std.detach().exp().double().cpu().numpy()
         return y + std * self.rng.standard_normal(y.shape)
 
     def make_env(self, episodes: Episodes) -> BatchEnv:
         c = self.config
-        return BatchEnv(self.scenario, episodes, c.constrained, c.reward(), c.observe_mission)
+        return BatchEnv(self.scenario, episodes, c.straight_rule, c.reward(), self.formulation)
 
     # Training -------------------------------------------------------------------------------------------------
 
@@ -113,7 +122,7 @@ class Agent:
         env = self.make_env(episode)
         obs, hidden = env.reset(), None
         states = [obs]
-        draws, fixed = [], []
+        draws, straight = [], []
         for _ in range(s.n_slots):
             y, hidden = self.actor_step(obs, hidden)
             y = self.explore(y)
@@ -121,12 +130,16 @@ class Agent:
             self.finished_slots += 1
             states.append(obs)
             draws.append(y)
-            fixed.append(info["straight"])
-        fixed.append(np.zeros_like(fixed[-1]))
-        actions = encode_applied_action(env.W, env.headings, s).astype(np.float32)
-        fixed_arr = np.stack(fixed, axis=1)
-        fixed_heading = np.zeros(fixed_arr.shape, dtype=np.float32)
-        fixed_heading[:, :-1] = np.where(fixed_arr[:, :-1], actions[..., self.n_beam:], 0.0)
+            straight.append(info["straight"])
+        straight.append(np.zeros_like(straight[-1]))
+        draws_arr = np.stack(draws, axis=1)
+        if self.formulation.action_space == "direct":  # W/√P_max, as methods.md §4 states the stored action
+            actions = encode_applied_action(env.W, env.headings, s).astype(np.float32)
+        else:
+            actions = stored_action(draws_arr, env.headings, self.n_beam).astype(np.float32)
+        straight_arr = np.stack(straight, axis=1)
+        straight_heading = np.zeros(straight_arr.shape, dtype=np.float32)
+        straight_heading[:, :-1] = np.where(straight_arr[:, :-1], actions[..., self.n_beam:], 0.0)
         last = np.zeros((1, s.n_slots), dtype=bool)
         last[:, -1] = True
         experience = SequenceBatch(
@@ -134,10 +147,10 @@ class Agent:
             actions=actions,
             rewards=info["slot_rewards"].astype(np.float32),
             last=last,
-            fixed=fixed_arr,
-            fixed_heading=fixed_heading,
+            straight=straight_arr,
+            straight_heading=straight_heading,
         )
-        return experience, np.stack(draws, axis=1), env
+        return experience, draws_arr, env
 
     def replay_batch(self) -> tuple[SequenceBatch, int]:
         """A replayed, augmented mini-batch and its Λ(ω), ω = finished training episodes before this one."""
@@ -149,8 +162,9 @@ class Agent:
         if copies == 0:
             return batch, 0
         perms = draw_permutations(s.n_uavs, copies, len(batch.rewards), self.rng)
-        return augmented(batch, perms, state_feature_index(perms, s.n_antennas, c.observe_mission),
-                         action_index(perms, s.n_antennas)), copies
+        f = self.formulation
+        return augmented(batch, perms, state_feature_index(perms, s.n_antennas, f.observe_mission, f.time_feature),
+                         action_index(perms, s.n_antennas, f.action_space)), copies
 
     def to_tensors(self, batch: SequenceBatch) -> TensorBatch:
         return TensorBatch(*(torch.as_tensor(a, device=self.device) for a in batch))
@@ -163,15 +177,15 @@ class Agent:
             T = experience.actions.shape[1]
             nets = AC2Nets(self.actor, self.log_std, self.critic, self.actor_optimiser, self.critic_optimiser)
             stats = ac2_update(nets, b.states[:, :T], torch.as_tensor(draws, dtype=torch.float32, device=self.device),
-                               b.rewards, b.fixed[:, :T], self.n_beam)
+                               b.rewards, b.straight[:, :T], self.n_beam, c.reward_scale)
             return dict(stats, augment_copies=0, batch_sequences=1)
         self.replay.add(experience)
         nets = DDPGNets(self.actor, self.critic, self.target_actor, self.target_critic,
                         self.actor_optimiser, self.critic_optimiser)
+        settings = DDPGSettings(c.gamma, c.chi_actor, c.chi_critic, c.critic_history, c.reward_scale)
         for _ in range(c.updates_per_episode):
             batch, copies = self.replay_batch()
-            stats = ddpg_update(nets, self.to_tensors(batch), self.n_beam, c.gamma, c.tau_actor, c.tau_critic,
-                                episodic=c.replay == "episode")
+            stats = ddpg_update(nets, self.to_tensors(batch), self.n_beam, settings, episodic=c.replay == "episode")
         return dict(stats, augment_copies=copies, batch_sequences=len(batch.rewards))
 
     def train_episode(self, episode: Episodes) -> dict[str, Any]:
@@ -195,6 +209,17 @@ class Agent:
     def policy(self, uav_end: np.ndarray) -> "GreedyPolicy":
         """The noise-free policy for one episode whose destinations are ``uav_end`` (M, 2)."""
         return GreedyPolicy(self, uav_end)
+
+    def evaluate(self, episodes: Episodes) -> list[dict[str, Any]]:
+        """The noise-free policy played on a batch of episodes at once (the env's dynamics and straight-flight
+        rule), scored by the harness's record function: one system-model §7 record per episode."""
+        env = self.make_env(episodes)
+        obs, hidden = env.reset(), None
+        for _ in range(self.scenario.n_slots):
+            y, hidden = self.actor_step(obs, hidden)
+            obs, _, _, _ = env.step(y)
+        records, _ = episode_records(self.scenario, env.positions, env.W, episodes.target, episodes.uav_end)
+        return records
 
     # Persistence ----------------------------------------------------------------------------------------------
 
@@ -258,7 +283,7 @@ class GreedyPolicy:
     """Noise-free decisions slot by slot, the actor's hidden state carried over the episode (methods.md §4).
 
     ``decide`` takes H_c (N, M), h_s (N,), U(t) (M, 2) and t, and returns W (N, M+N) at P_max and headings (M,)
-    rad; the caller applies the straight-flight rule when the scheme is constrained.
+    rad; the caller applies the straight-flight rule when the scheme applies it.
     """
 
     def __init__(self, agent: Agent, uav_end: np.ndarray) -> None:
@@ -267,19 +292,24 @@ class GreedyPolicy:
         self.hidden: torch.Tensor | None = None
 
     def act(self, t: int, Hc: np.ndarray, hs: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a = self.agent
-        mission = (self.uav_end, t) if a.config.observe_mission else None
-        obs = encode_state(Hc, hs, positions, a.scenario, a.scale, mission)[None]
+        a, f = self.agent, self.agent.formulation
+        obs = f.observe(Hc[None], hs[None], positions[None], t, self.uav_end[None], a.scenario, a.scale)
         y, self.hidden = a.actor_step(obs, self.hidden)
-        W, headings = decode_action(y[0], a.scenario)
-        return W, headings
+        W, headings = f.decode(y, Hc[None], hs[None], a.scenario)
+        return W[0], headings[0]
 
 
 def train_agent(scenario: Scenario, config: AgentConfig, episodes: Episodes, seed: int, device: str = "cpu",
                 on_episode: Callable[[dict[str, Any]], None] = lambda record: None,
-                beams: Beamformer | None = None) -> tuple[Agent, list[dict]]:
+                beams: Beamformer | None = None, checkpoint_every: int = 0,
+                on_checkpoint: Callable[[Agent, int], None] = lambda agent, episodes: None
+                ) -> tuple[Agent, list[dict]]:
     """Train a fresh agent on ``episodes`` (train split); returns it and its training records: one per episode,
-    or for APG one per gradient step, whose beams come from ``beams`` when the config's are the engine's."""
+    or for APG one per gradient step, whose beams come from ``beams`` when the config's are the engine's.
+
+    DDPG and AC2 call ``on_checkpoint(agent, finished episodes)`` after every ``checkpoint_every`` episodes
+    (never when 0), e.g. to score the policy on the val split while it trains.
+    """
     agent = Agent(scenario, config, seed, device)
     if config.algorithm == "apg":
         if (beams is None) != (config.beams == "actor"):
@@ -293,4 +323,6 @@ def train_agent(scenario: Scenario, config: AgentConfig, episodes: Episodes, see
     for row in range(len(episodes)):  # in order: the training curve is the sequence of these records
         records.append(agent.train_episode(episodes.select([row])))
         on_episode(records[-1])
+        if checkpoint_every and (row + 1) % checkpoint_every == 0:
+            on_checkpoint(agent, row + 1)
     return agent, records

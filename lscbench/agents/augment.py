@@ -33,7 +33,8 @@ def draw_permutations(n_uavs: int, count: int, n_episodes: int, rng: np.random.G
     return table[picks.reshape(n_episodes, count)]
 
 
-def state_feature_index(perm: np.ndarray, n_antennas: int, observe_mission: bool) -> np.ndarray:
+def state_feature_index(perm: np.ndarray, n_antennas: int, observe_mission: bool,
+                        time_feature: bool = False) -> np.ndarray:
     """Gather index over the encoded state (encoding.py layout) that applies UAV permutations ``perm`` (..., M).
 
     Returns (..., state_dim) int: permuted_state = state[..., index].
@@ -45,19 +46,29 @@ def state_feature_index(perm: np.ndarray, n_antennas: int, observe_mission: bool
     rows = (2 * perm[..., :, None] + np.arange(2)).reshape(batch + (2 * m,))  # U[p[m], :]
     parts = [columns, nm + columns, np.broadcast_to(2 * nm + np.arange(2 * nn), batch + (2 * nn,)),
              2 * nm + 2 * nn + rows]
+    end = 2 * nm + 2 * nn + 2 * m
     if observe_mission:
-        offset_start = 2 * nm + 2 * nn + 2 * m
-        parts += [offset_start + rows, np.full(batch + (1,), offset_start + 2 * m)]
+        parts.append(end + rows)
+        end += 2 * m
+    if observe_mission or time_feature:  # (T − t)/T is not indexed by UAV
+        parts.append(np.full(batch + (1,), end))
     return np.concatenate(parts, axis=-1)
 
 
-def action_index(perm: np.ndarray, n_antennas: int) -> np.ndarray:
-    """Gather index over the stored action (decode layout) that applies UAV permutations ``perm`` (..., M).
+def action_index(perm: np.ndarray, n_antennas: int, action_space: str = "direct") -> np.ndarray:
+    """Gather index over the stored action that applies UAV permutations ``perm`` (..., M), in the direct layout
+    (decode_action) or the span layout (span_to_direct: C[i, j] over basis i and stream j, both indexed by UAV
+    but for the target's basis vector and the sensing stream, index M).
 
     Returns (..., action_dim) int: permuted_action = action[..., index].
     """
     n, m = n_antennas, perm.shape[-1]
     batch = perm.shape[:-1]
+    if action_space == "span":
+        extended = np.concatenate([perm, np.full(batch + (1,), m)], axis=-1)  # (..., M+1)
+        k = (m + 1) ** 2
+        entries = (extended[..., :, None] * (m + 1) + extended[..., None, :]).reshape(batch + (k,))
+        return np.concatenate([entries, k + entries, 2 * k + perm], axis=-1)
     nm, nn = n * m, n * n
     columns = (np.arange(n)[:, None] * m + perm[..., None, :]).reshape(batch + (nm,))
     sensing = np.broadcast_to(2 * nm + np.arange(2 * nn), batch + (2 * nn,))

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from lscbench.encoding import Formulation
 from lscbench.model.reward import RewardConfig
 from lscbench.model.scenario import ConfigError, Scenario
 
@@ -23,10 +24,17 @@ class AgentConfig:
     """``episode`` (hierarchical replay of whole episodes) or ``transition`` (conventional replay, CER)."""
     augment: bool = True
     """Symmetric experience augmentation with Λ(ω) UAV permutations per sampled episode."""
-    constrained: bool = True
-    """Apply the straight-flight rule (constrained noise exploration); off for CNE."""
+    straight_rule: bool = True
+    """Apply the straight-flight rule (the paper's constrained noise exploration); off for CNE."""
     observe_mission: bool = False
     """Append each UAV's offset to its destination and (T − t)/T to the state."""
+    time_feature: bool = False
+    """Environment: append (T − t)/T to the state (§9; with γ = 1 a state's value depends on the slots left)."""
+    action_space: str = "direct"
+    """Environment: the beams as the entries of W (``direct``, eq. 19) or as ``span`` coefficients (§9)."""
+    sensing_attribution: str = "episode"
+    """Environment: the sensing shortfall of the episode average charged to every slot (``episode``, eq. 16), or
+    each slot's own shortfall charged to it (``slot``, dense shaping, §9)."""
     hidden: int = 128
     """Width of the GRU and of the fully connected layer."""
     lr_actor: float = 1e-4
@@ -37,10 +45,16 @@ class AgentConfig:
     """Replay capacity D in episodes (CER keeps D·T transitions)."""
     batch_episodes: int = 64
     """Mini-batch N_e in episodes (CER samples N_e·T transitions)."""
-    tau_actor: float = 1e-4
+    chi_actor: float = 1e-4
     """Soft-update coefficient χ_a of the target actor."""
-    tau_critic: float = 1e-4
+    chi_critic: float = 1e-4
     """Soft-update coefficient χ_c of the target critic."""
+    critic_history: str = "policy"
+    """DDPG: what the critic's GRU has seen before slot ℓ when it scores π′ or π at ℓ: the ``policy`` actions at
+    every slot (the paper's reading), the ``stored`` actions that were played, or ``none`` (each slot scored
+    from a zero hidden state, a feed-forward critic)."""
+    reward_scale: float = 1.0
+    """Multiplier on the rewards the critic and the AC2 advantage see (scoring is unscaled)."""
     gamma: float = 1.0
     """Discount of the bootstrapped target; 1 because the return is an undiscounted sum."""
     noise_var_init: float = 0.9
@@ -49,6 +63,9 @@ class AgentConfig:
     """κ: the exploration variance after k steps is σ²_init κ^k."""
     noise_decay: str = "episode"
     """What k counts: finished training ``episode``s (spec §8.2) or ``slot``s."""
+    noise_relative: bool = False
+    """DDPG: the beam entries' noise std is σ_k times the rms of the actor's beam outputs in that slot, so that
+    exploration perturbs the beam direction by a set share whatever the output scale (headings keep σ_k)."""
     augment_decay_rate: float = 0.999
     """ζ in Λ(ω) = ⌊(M! − 1) ζ^ω⌋."""
     updates_per_episode: int = 1
@@ -75,6 +92,9 @@ class AgentConfig:
             "replay": ("episode", "transition"),
             "noise_decay": ("episode", "slot"),
             "penalty_units": ("linear", "db"),
+            "action_space": ("direct", "span"),
+            "sensing_attribution": ("episode", "slot"),
+            "critic_history": ("policy", "stored", "none"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -84,7 +104,7 @@ class AgentConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name}: must be an integer >= 1, got {value!r}")
-        unit_interval = ("tau_actor", "tau_critic", "gamma", "noise_decay_rate", "augment_decay_rate")
+        unit_interval = ("chi_actor", "chi_critic", "gamma", "noise_decay_rate", "augment_decay_rate")
         for name in unit_interval:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name}: must be in [0, 1], got {getattr(self, name)!r}")
@@ -92,7 +112,7 @@ class AgentConfig:
             raise ConfigError(f"snr_margin_db: must be in [0, 20], got {self.snr_margin_db!r}")
         if self.beams == "engine" and self.algorithm != "apg":
             raise ConfigError(f"beams: must be actor unless algorithm is apg, got {self.beams!r}")
-        for name in ("lr_actor", "lr_critic", "noise_var_init", "collision_sharpness"):
+        for name in ("lr_actor", "lr_critic", "noise_var_init", "collision_sharpness", "reward_scale"):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"{name}: must be a number in (0, inf), got {getattr(self, name)!r}")
         self.reward()
@@ -103,8 +123,12 @@ class AgentConfig:
         return scenario.replace(snr_min=scenario.snr_min + self.snr_margin_db)
 
     def reward(self) -> RewardConfig:
-        """The reward settings of eq. 16."""
-        return RewardConfig(self.delta1, self.delta2, self.penalty_units)
+        """The reward settings of eq. 16 and the sensing attribution."""
+        return RewardConfig(self.delta1, self.delta2, self.penalty_units, self.sensing_attribution)
+
+    def formulation(self) -> Formulation:
+        """What the learner observes and how its actions are read."""
+        return Formulation(self.observe_mission, self.time_feature, self.action_space)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -122,7 +146,7 @@ class AgentConfig:
 # The paper's schemes (methods.md §4–§5) as configurations of the one core.
 SCHEMES: dict[str, AgentConfig] = {
     "deeplsc": AgentConfig(),
-    "deeplsc-cne": AgentConfig(constrained=False),
+    "deeplsc-cne": AgentConfig(straight_rule=False),
     "deeplsc-cer": AgentConfig(replay="transition"),
     "deeplsc-w": AgentConfig(augment=False),
     "ac2": AgentConfig(algorithm="ac2", augment=False),

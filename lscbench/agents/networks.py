@@ -36,14 +36,36 @@ class Actor(SequenceNet):
 
 
 class Critic(SequenceNet):
-    """Q(S, A) over (B, L, state_dim) and (B, L, action_dim), or V(S) with ``action_dim`` = 0 → (B, L)."""
+    """Q(S, A) over (B, L, state_dim) and (B, L, action_dim) → (B, L)."""
 
     def __init__(self, state_dim: int, action_dim: int, hidden: int) -> None:
         super().__init__(state_dim + action_dim, 1, hidden)
 
-    def value(self, states: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:
-        x = states if actions is None else torch.cat([states, actions], dim=-1)
-        return self.forward(x)[0].squeeze(-1)
+    def value(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Q at every slot, the GRU having seen (S, A) of the slots before in the same sequence."""
+        return self.forward(torch.cat([states, actions], dim=-1))[0].squeeze(-1)
+
+    def value_each_slot(self, states: torch.Tensor, actions: torch.Tensor,
+                        history: torch.Tensor | None = None) -> torch.Tensor:
+        """Q(S_ℓ, actions_ℓ) at every slot ℓ, the GRU having seen (S, ``history``) of the slots before ℓ, or
+        nothing (a zero hidden state) when ``history`` is None: (B, L, ·) → (B, L)."""
+        b, length = states.shape[:2]
+        x = torch.cat([states, actions], dim=-1).transpose(0, 1).reshape(length * b, 1, -1)  # (L·B, 1, F)
+        h = None
+        if history is not None:
+            seen, _ = self.gru(torch.cat([states, history], dim=-1).transpose(0, 1).contiguous())  # (L, B, H)
+            h = torch.cat([torch.zeros_like(seen[:1]), seen[:-1]]).reshape(1, length * b, -1)
+        return self.forward(x, h)[0].reshape(length, b).transpose(0, 1)
+
+
+class ValueNet(SequenceNet):
+    """The state value V(S) of AC2 over (B, L, state_dim) → (B, L)."""
+
+    def __init__(self, state_dim: int, hidden: int) -> None:
+        super().__init__(state_dim, 1, hidden)
+
+    def value(self, states: torch.Tensor) -> torch.Tensor:
+        return self.forward(states)[0].squeeze(-1)
 
 
 def initialise(module: nn.Module, generator: torch.Generator) -> None:
@@ -70,14 +92,16 @@ def soft_update(target: nn.Module, source: nn.Module, chi: float) -> None:
             t.lerp_(s, chi)
 
 
-def applied_action(y: torch.Tensor, fixed: torch.Tensor, fixed_heading: torch.Tensor, n_beam: int) -> torch.Tensor:
+def applied_action(y: torch.Tensor, straight: torch.Tensor, straight_heading: torch.Tensor,
+                   n_beam: int) -> torch.Tensor:
     """The post-processed actor output, in the stored-action layout (methods.md §4).
 
-    y (..., action_dim): the beam part is scaled to unit Frobenius norm (W/√P_max, differentiable); headings of
-    UAVs the straight-flight rule overrode (``fixed`` (..., M) bool) become the applied ones ``fixed_heading``
-    (..., M, wrap(a)/π), carrying no gradient. Free headings y_u ∈ (−1, 1) already equal wrap(π y_u)/π.
+    y (..., action_dim): the beam part is scaled to unit Frobenius norm (W/√P_max for direct actions,
+    differentiable); headings of UAVs the straight-flight rule overrode (``straight`` (..., M) bool) become the
+    applied ones ``straight_heading`` (..., M, wrap(a)/π), carrying no gradient. Free headings y_u ∈ (−1, 1)
+    already equal wrap(π y_u)/π.
     """
     beams = y[..., :n_beam]
     beams = beams / torch.linalg.vector_norm(beams, dim=-1, keepdim=True).clamp_min(1e-12)
-    headings = torch.where(fixed, fixed_heading, y[..., n_beam:])
+    headings = torch.where(straight, straight_heading, y[..., n_beam:])
     return torch.cat([beams, headings], dim=-1)

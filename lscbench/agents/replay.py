@@ -23,10 +23,10 @@ class SequenceBatch(NamedTuple):
     """r_0 … r_{L−1} of eq. 16, float32 (B, L)."""
     last: np.ndarray
     """Whether slot ℓ is the episode's last (its target is z = r), bool (B, L)."""
-    fixed: np.ndarray
+    straight: np.ndarray
     """Whether the straight-flight rule overrides each UAV's heading in state ℓ, bool (B, L+1, M)."""
-    fixed_heading: np.ndarray
-    """The applied heading wrap(a)/π where ``fixed``, float32 (B, L+1, M)."""
+    straight_heading: np.ndarray
+    """The applied heading wrap(a)/π where ``straight``, float32 (B, L+1, M)."""
 
 
 def _take(arrays: dict[str, np.ndarray], rows: np.ndarray) -> SequenceBatch:
@@ -63,8 +63,8 @@ def _shapes(length: int, state_dim: int, action_dim: int, n_uavs: int) -> dict:
         "actions": ((length, action_dim), np.float32),
         "rewards": ((length,), np.float32),
         "last": ((length,), bool),
-        "fixed": ((length + 1, n_uavs), bool),
-        "fixed_heading": ((length + 1, n_uavs), np.float32),
+        "straight": ((length + 1, n_uavs), bool),
+        "straight_heading": ((length + 1, n_uavs), np.float32),
     }
 
 
@@ -93,8 +93,8 @@ class TransitionReplay(_FifoBuffer):
                 actions=episode.actions[0, t : t + 1],
                 rewards=episode.rewards[0, t : t + 1],
                 last=episode.last[0, t : t + 1],
-                fixed=episode.fixed[0, t : t + 2],
-                fixed_heading=episode.fixed_heading[0, t : t + 2],
+                straight=episode.straight[0, t : t + 2],
+                straight_heading=episode.straight_heading[0, t : t + 2],
             )
 
 
@@ -121,6 +121,6 @@ def augmented(batch: SequenceBatch, perms: np.ndarray, state_index: np.ndarray, 
         actions=gather(batch.actions, action_index),
         rewards=repeat(batch.rewards),
         last=repeat(batch.last),
-        fixed=gather(batch.fixed, perms),
-        fixed_heading=gather(batch.fixed_heading, perms),
+        straight=gather(batch.straight, perms),
+        straight_heading=gather(batch.straight_heading, perms),
     )

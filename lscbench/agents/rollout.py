@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
-from lscbench.encoding import decode_action, encode_state, state_scale
+from lscbench.encoding import Formulation, state_scale
 from lscbench.episodes import Episodes
 from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.constraints import collision_surrogate
@@ -52,8 +52,8 @@ def rollout(
     actor: torch.nn.Module,
     scenario: Scenario,
     episodes: Episodes,
-    constrained: bool = True,
-    observe_mission: bool = False,
+    straight_rule: bool = True,
+    formulation: Formulation = Formulation(),
     beams: Beamformer | None = None,
     sharpness: float = 10.0,
 ) -> Rollout:
@@ -71,11 +71,10 @@ def rollout(
     positions, Hcs, Ws, states, straights = [u0], [], [], [], []
     for t in range(s.n_slots):
         Hc = uav_channels(u, s)
-        mission = (u_end, t) if observe_mission else None
-        x = encode_state(Hc, hs[:, t], u, s, scale, mission)
+        x = formulation.observe(Hc, hs[:, t], u, t, u_end, s, scale)
         y, hidden = actor(x[:, None], hidden)
-        W, headings = decode_action(y[:, 0].double(), s)
-        if constrained:
+        W, headings = formulation.decode(y[:, 0].double(), Hc, hs[:, t], s)
+        if straight_rule:
             straight = must_fly_straight(u.detach(), u_end, t, s.n_slots, s.uav_speed)
         else:
             straight = torch.zeros(u.shape[:-1], dtype=torch.bool, device=device)

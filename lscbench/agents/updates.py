@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import torch
 
-from lscbench.agents.networks import Actor, Critic, applied_action, soft_update
+from lscbench.agents.networks import Actor, Critic, ValueNet, applied_action, soft_update
 
 
 class TensorBatch(NamedTuple):
@@ -20,8 +20,19 @@ class TensorBatch(NamedTuple):
     actions: torch.Tensor
     rewards: torch.Tensor
     last: torch.Tensor
-    fixed: torch.Tensor
-    fixed_heading: torch.Tensor
+    straight: torch.Tensor
+    straight_heading: torch.Tensor
+
+
+class DDPGSettings(NamedTuple):
+    """The ``AgentConfig`` fields a DDPG update reads."""
+
+    gamma: float
+    chi_actor: float
+    chi_critic: float
+    critic_history: str
+    """``policy``, ``stored`` or ``none`` (``AgentConfig.critic_history``)."""
+    reward_scale: float
 
 
 class DDPGNets(NamedTuple):
@@ -33,8 +44,18 @@ class DDPGNets(NamedTuple):
     critic_optimiser: torch.optim.Optimizer
 
 
-def td_targets(nets: DDPGNets, batch: TensorBatch, n_beam: int, gamma: float, episodic: bool) -> torch.Tensor:
-    """z_ℓ = r_ℓ + γ Q′(S_{ℓ+1}, π′(S_{ℓ+1})) and z = r on an episode's last slot: (B, L).
+def policy_q(critic: Critic, states: torch.Tensor, actions: torch.Tensor, stored: torch.Tensor,
+             history: str) -> torch.Tensor:
+    """Q(S_ℓ, actions_ℓ) at every slot ℓ of (B, L) sequences, the critic's memory of the slots before ℓ being
+    ``history``'s: the same ``actions`` (``policy``), the ``stored`` ones (``stored``), or none (``none``)."""
+    if history == "policy":
+        return critic.value(states, actions)
+    return critic.value_each_slot(states, actions, stored if history == "stored" else None)
+
+
+def td_targets(nets: DDPGNets, batch: TensorBatch, n_beam: int, settings: DDPGSettings,
+               episodic: bool) -> torch.Tensor:
+    """z_ℓ = c·r_ℓ + γ Q′(S_{ℓ+1}, π′(S_{ℓ+1})) and z = c·r on an episode's last slot, c the reward scale: (B, L).
 
     ``episodic``: the sequences are whole episodes, and the target networks run over the same episode so that
     their output at slot ℓ+1 has seen the episode from its start (the actor's hidden state at acting time
@@ -45,20 +66,24 @@ def td_targets(nets: DDPGNets, batch: TensorBatch, n_beam: int, gamma: float, ep
         span = slice(0, length) if episodic else slice(1, 2)
         states = batch.states[:, span]
         y = nets.target_actor(states)[0]
-        actions = applied_action(y, batch.fixed[:, span], batch.fixed_heading[:, span], n_beam)
-        q_next = nets.target_critic.value(states, actions)
+        actions = applied_action(y, batch.straight[:, span], batch.straight_heading[:, span], n_beam)
+        stored = batch.actions if episodic else torch.zeros_like(actions)  # CER: nothing played before S_{t+1}
+        q_next = policy_q(nets.target_critic, states, actions, stored, settings.critic_history)
         if episodic:
             q_next = torch.cat([q_next[:, 1:], torch.zeros_like(q_next[:, :1])], dim=1)
-        return batch.rewards + gamma * (~batch.last) * q_next
+        return settings.reward_scale * batch.rewards + settings.gamma * (~batch.last) * q_next
 
 
-def ddpg_update(nets: DDPGNets, batch: TensorBatch, n_beam: int, gamma: float, chi_actor: float,
-                chi_critic: float, episodic: bool) -> dict[str, float]:
+def ddpg_update(nets: DDPGNets, batch: TensorBatch, n_beam: int, settings: DDPGSettings,
+                episodic: bool) -> dict[str, float]:
     """One update: critic on eq. 22, actor on eq. 23 through the updated critic, then soft target updates."""
     length = batch.actions.shape[1]
     states = batch.states[:, :length]
-    z = td_targets(nets, batch, n_beam, gamma, episodic)
-    q = nets.critic.value(states, batch.actions)
+    z = td_targets(nets, batch, n_beam, settings, episodic)
+    if settings.critic_history == "none":
+        q = nets.critic.value_each_slot(states, batch.actions)
+    else:  # the stored history and the stored action: one pass over the played sequence
+        q = nets.critic.value(states, batch.actions)
     critic_loss = (z - q).square().sum(dim=1).mean()
     nets.critic_optimiser.zero_grad(set_to_none=True)
     critic_loss.backward()
@@ -67,23 +92,23 @@ def ddpg_update(nets: DDPGNets, batch: TensorBatch, n_beam: int, gamma: float, c
     nets.critic.requires_grad_(False)  # the actor's gradient flows through the critic without updating it
     try:
         y = nets.actor(states)[0]
-        actions = applied_action(y, batch.fixed[:, :length], batch.fixed_heading[:, :length], n_beam)
-        actor_loss = -nets.critic.value(states, actions).sum(dim=1).mean()
+        actions = applied_action(y, batch.straight[:, :length], batch.straight_heading[:, :length], n_beam)
+        actor_loss = -policy_q(nets.critic, states, actions, batch.actions, settings.critic_history).sum(dim=1).mean()
         nets.actor_optimiser.zero_grad(set_to_none=True)
         actor_loss.backward()
         nets.actor_optimiser.step()
     finally:
         nets.critic.requires_grad_(True)
 
-    soft_update(nets.target_actor, nets.actor, chi_actor)
-    soft_update(nets.target_critic, nets.critic, chi_critic)
+    soft_update(nets.target_actor, nets.actor, settings.chi_actor)
+    soft_update(nets.target_critic, nets.critic, settings.chi_critic)
     return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
 
 
 class AC2Nets(NamedTuple):
     actor: Actor
     log_std: torch.nn.Parameter
-    value: Critic
+    value: ValueNet
     actor_optimiser: torch.optim.Optimizer
     critic_optimiser: torch.optim.Optimizer
 
@@ -94,18 +119,18 @@ def returns_to_go(rewards: torch.Tensor) -> torch.Tensor:
 
 
 def ac2_update(nets: AC2Nets, states: torch.Tensor, samples: torch.Tensor, rewards: torch.Tensor,
-               fixed: torch.Tensor, n_beam: int) -> dict[str, float]:
-    """One on-policy update on the episodes just played: advantage G_ℓ − V(S_ℓ).
+               straight: torch.Tensor, n_beam: int, reward_scale: float = 1.0) -> dict[str, float]:
+    """One on-policy update on the episodes just played: advantage G_ℓ − V(S_ℓ), G of the scaled rewards.
 
     states (B, T, state_dim); samples: the Gaussian draws y (B, T, action_dim) before post-processing;
-    rewards (B, T); fixed (B, T, M). Overridden headings did not act, so they add nothing to log π.
+    rewards (B, T); straight (B, T, M). Overridden headings did not act, so they add nothing to log π.
     """
     mean = nets.actor(states)[0]
     log_prob = torch.distributions.Normal(mean, nets.log_std.exp()).log_prob(samples)
-    acted = torch.cat([torch.ones_like(fixed[..., :1]).expand(*fixed.shape[:-1], n_beam), ~fixed], dim=-1)
-    log_prob = (log_prob * acted).sum(dim=-1)
+    beams = torch.ones_like(straight[..., :1]).expand(*straight.shape[:-1], n_beam)
+    log_prob = (log_prob * torch.cat([beams, ~straight], dim=-1)).sum(dim=-1)
     value = nets.value.value(states)
-    target = returns_to_go(rewards)
+    target = returns_to_go(reward_scale * rewards)
     actor_loss = -(log_prob * (target - value).detach()).sum(dim=1).mean()
     critic_loss = (target - value).square().sum(dim=1).mean()
     for optimiser in (nets.actor_optimiser, nets.critic_optimiser):

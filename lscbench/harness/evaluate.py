@@ -133,7 +133,7 @@ def rollout_causal(
     Returns positions (T+1, M, 2), W (T, N, M+N), the mean milliseconds per slot decision and each slot's solver
     status (None for methods without a solver).
     """
-    env = BatchEnv(scenario, episodes.select([row]), constrained=method.constrained)
+    env = BatchEnv(scenario, episodes.select([row]), straight_rule=method.straight_rule)
     env.reset()
     policy = method.start_episode(scenario, Mission(episodes.uav_start[row], episodes.uav_end[row]), rng)
     decide_s, statuses = 0.0, []

@@ -86,7 +86,7 @@ class Method:
     name: ClassVar[str] = ""
     oracle: ClassVar[bool] = False
     learning: ClassVar[bool] = False
-    constrained: ClassVar[bool] = True
+    straight_rule: ClassVar[bool] = True
     """Whether the harness applies the straight-flight rule of system-model §3 to the method's headings."""
     episodes_per_unit: ClassVar[int | None] = None
     """Set by a method with nothing to fit whose episodes are slow: the harness then splits its eval episodes into

@@ -127,7 +127,7 @@ class APGHybrid(LearningMethod):
         records = self.train(scenario, context, engine_beamformer(design, self.training_lam))
         episodes = make_episodes(scenario, context.fit_episodes, seed=context.seed, split="train")
         with torch.no_grad():
-            flown = rollout(self.agent.actor, scenario, episodes, c.constrained, c.observe_mission).positions
+            flown = rollout(self.agent.actor, scenario, episodes, c.straight_rule, c.formulation()).positions
         Hc = uav_channels(flown[:, :-1].cpu().numpy(), scenario)
         hs = channel_vector(episodes.target[:, :-1], scenario)
         self.lam, self.regimes = fit_lambda(Hc, hs, design)
@@ -147,7 +147,7 @@ def _register_scheme(scheme: str) -> type[LearningMethod]:
     doc = f"The learning scheme {scheme!r}: {SCHEMES[scheme]!r}."
     base = APGHybrid if SCHEMES[scheme].beams == "engine" else LearningMethod
     cls = type(f"Scheme_{scheme.replace('-', '_')}", (base,),
-               {"name": scheme, "constrained": SCHEMES[scheme].constrained, "__doc__": doc, "__module__": __name__})
+               {"name": scheme, "straight_rule": SCHEMES[scheme].straight_rule, "__doc__": doc, "__module__": __name__})
     return register(cls)
 
 

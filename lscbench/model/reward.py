@@ -23,6 +23,9 @@ class RewardConfig:
     """Sensing penalty coefficient δ2, times the shortfall of the episode-average SNR."""
     penalty_units: str = "linear"
     """``linear`` (spec §8.3) or ``db``: the units of Γ_min − average SNR."""
+    sensing_attribution: str = "episode"
+    """``episode``: every slot pays δ2 · the shortfall of the episode-average SNR (eq. 16); ``slot``: slot t pays
+    δ2 · its own shortfall max(0, Γ_min − SNR(t)), a dense shaping beyond the paper (methods.md §9)."""
 
     def __post_init__(self) -> None:
         for name in ("delta1", "delta2"):
@@ -31,12 +34,15 @@ class RewardConfig:
                 raise ConfigError(f"{name}: must be a number in [0, inf), got {value!r}")
         if self.penalty_units not in ("linear", "db"):
             raise ConfigError(f"penalty_units: must be one of linear, db, got {self.penalty_units!r}")
+        if self.sensing_attribution not in ("episode", "slot"):
+            raise ConfigError(f"sensing_attribution: must be one of episode, slot, got {self.sensing_attribution!r}")
 
 
-def sensing_shortfall(snr, scenario: Scenario, units: str):
-    """max(0, Γ_min − average SNR) over per-slot SNRs (..., T) linear → (...), in linear or dB units."""
+def sensing_shortfall(snr, scenario: Scenario, units: str, per_slot: bool = False):
+    """max(0, Γ_min − average SNR) over per-slot SNRs (..., T) linear → (...), in linear or dB units; with
+    ``per_slot``, each slot's own max(0, Γ_min − SNR(t)) → (..., T)."""
     xp = namespace(snr)
-    avg = xp.mean(snr, axis=-1)
+    avg = snr if per_slot else xp.mean(snr, axis=-1)
     if units == "linear":
         return xp.clip(scenario.snr_min_lin - avg, min=0.0)
     with np.errstate(divide="ignore"):
@@ -54,7 +60,23 @@ def episode_rewards(rate, collided, snr, scenario: Scenario, config: RewardConfi
     """Per-slot rewards r_0 … r_{T−1} of eq. 16 (..., T), known once the episode ends.
 
     rate: (..., T) bps/Hz; collided: bool (..., T), the move of slot t; snr: (..., T) linear.
-    Every slot loses δ2 · shortfall when the average requirement is unmet.
+    Every slot loses δ2 · shortfall when the average requirement is unmet, or with ``sensing_attribution`` =
+    ``slot`` δ2 · its own shortfall.
     """
-    penalty = config.delta2 * sensing_shortfall(snr, scenario, config.penalty_units)
-    return immediate_rewards(rate, collided, config) - penalty[..., None]
+    if config.sensing_attribution == "slot":
+        penalty = config.delta2 * sensing_shortfall(snr, scenario, config.penalty_units, per_slot=True)
+    else:
+        penalty = config.delta2 * sensing_shortfall(snr, scenario, config.penalty_units)[..., None]
+    return immediate_rewards(rate, collided, config) - penalty
+
+
+def step_sensing_penalty(snr, done: bool, scenario: Scenario, config: RewardConfig):
+    """The sensing charge of a step, given the SNRs of slots 0 … t (..., t+1) linear → (...): with ``episode``
+    attribution, T·δ2·shortfall on the last step and 0 before (so a return sums to eq. 16's); with ``slot``,
+    δ2 · slot t's own shortfall."""
+    xp = namespace(snr)
+    if config.sensing_attribution == "slot":
+        return config.delta2 * sensing_shortfall(snr[..., -1:], scenario, config.penalty_units, per_slot=True)[..., 0]
+    if not done:
+        return xp.zeros_like(snr[..., -1])
+    return scenario.n_slots * config.delta2 * sensing_shortfall(snr, scenario, config.penalty_units)

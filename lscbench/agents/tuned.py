@@ -1,0 +1,48 @@
+"""Tuned configurations of the learning core (methods.md §9, harness §7): TOML files under ``tuned/``, one per
+scenario, written by ``python -m lscbench.tune --write`` and read by ``deeplsc-tuned``.
+
+A file holds ``[provenance]`` (scheme, scenario and its hash, study budget, val score, seed, commit) and
+``[agent]``, every ``AgentConfig`` field, so that a later change of a default does not change a tuned scheme.
+A scenario's file is the one whose provenance names its content hash.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from lscbench.agents.config import AgentConfig
+from lscbench.files import write_text
+from lscbench.model.scenario import ConfigError, Scenario
+
+TUNED_DIR = Path(__file__).parent / "tuned"
+TUNE_HINT = ("python -m lscbench.tune --scheme deeplsc --scenario {scenario} --trials 40 --episodes 300 "
+             "--study tune.sqlite --write")
+
+
+def tuned_path(name: str) -> Path:
+    """Where the tuned file of the scenario called ``name`` lives."""
+    return TUNED_DIR / f"{name}.toml"
+
+
+def load_tuned(scenario: Scenario, directory: Path = TUNED_DIR) -> tuple[AgentConfig, dict[str, Any]]:
+    """The tuned ``AgentConfig`` of ``scenario`` and its provenance; a one-line ``ConfigError`` naming the file to
+    create and the command that creates it when none is committed."""
+    wanted = scenario.content_hash()
+    for path in sorted(Path(directory).glob("*.toml")):
+        data = tomllib.loads(path.read_text())
+        if data.get("provenance", {}).get("scenario_hash") == wanted:
+            return AgentConfig.from_dict(data["agent"]), data["provenance"]
+    raise ConfigError(f"deeplsc-tuned: no tuned configuration for scenario {wanted} in {directory}; create "
+                      f"{directory}/<scenario>.toml with: {TUNE_HINT.format(scenario='<scenario> [--set ...]')}")
+
+
+def write_tuned(path: Path, config: AgentConfig, provenance: dict[str, Any]) -> Path:
+    """Write ``config`` and ``provenance`` as TOML, atomically."""
+    import tomli_w  # the tune extra: only writing needs it
+
+    text = tomli_w.dumps({"provenance": provenance, "agent": config.to_dict()})
+    header = "# Written by python -m lscbench.tune --write; read by the method deeplsc-tuned.\n"
+    write_text(Path(path), header + text)
+    return Path(path)

@@ -1,0 +1,258 @@
+"""``python -m lscbench.tune``: an Optuna study of a learning scheme's options, scored on the val split (harness §7,
+methods.md §9). The eval split is never touched.
+
+Each trial trains the scheme, with the trial's options, on ``--episodes`` train episodes (training seed
+``--seed``) and scores the noise-free policy on ``--val-episodes`` val episodes every quarter of its budget: the
+score is the mean over val episodes of the sum-rate, counted only where the sensing requirement is met (so a
+policy that buys rate by dropping sensing scores nothing for that episode). TPE samples; the median pruner stops
+trials whose intermediate score falls below the median of earlier trials at the same point. The study lives in an
+SQLite file, so the same command resumes it after a kill; ``--trials`` is the study's total.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import multiprocessing
+import sys
+import time
+from datetime import datetime, timezone
+from typing import Any
+
+import numpy as np
+
+from lscbench.agents.config import SCHEMES, AgentConfig
+from lscbench.agents.tuned import tuned_path, write_tuned
+from lscbench.compare import OneLineParser
+from lscbench.episodes import make_episodes
+from lscbench.harness.results import git_commit
+from lscbench.model.scenario import ConfigError, Scenario
+
+CHECKPOINTS = 4  # val evaluations per trial, the last at the end of its budget
+TUNABLE = tuple(name for name, config in SCHEMES.items() if config.algorithm in ("ddpg", "ac2"))
+
+
+def suggest_config(trial, base: AgentConfig) -> AgentConfig:
+    """The trial's configuration: ``base`` with the formulation options of the environment, the algorithm's
+    options and the learning rates drawn by ``trial``.
+
+    Augmentation is held off: its Λ(ω) copies multiply an update's cost by up to M! (24 at M = 4), which this
+    study's budget cannot pay for every trial; ``deeplsc-w`` and ``deeplsc`` differ by it in the paper.
+    """
+    chi = trial.suggest_float("chi", 1e-4, 5e-2, log=True)
+    options: dict[str, Any] = {
+        "action_space": trial.suggest_categorical("action_space", ["direct", "span"]),
+        "sensing_attribution": trial.suggest_categorical("sensing_attribution", ["episode", "slot"]),
+        "time_feature": trial.suggest_categorical("time_feature", [False, True]),
+        "reward_scale": trial.suggest_float("reward_scale", 1e-3, 1.0, log=True),
+        "lr_actor": trial.suggest_float("lr_actor", 1e-5, 1e-3, log=True),
+        "lr_critic": trial.suggest_float("lr_critic", 1e-4, 3e-3, log=True),
+        "augment": False,
+    }
+    if base.algorithm == "ddpg":
+        options.update(
+            critic_history=trial.suggest_categorical("critic_history", ["policy", "stored", "none"]),
+            noise_var_init=trial.suggest_float("noise_var_init", 1e-3, 0.9, log=True),
+            noise_relative=trial.suggest_categorical("noise_relative", [False, True]),
+            noise_decay_rate=trial.suggest_categorical("noise_decay_rate", [0.99, 0.995, 0.999]),
+            updates_per_episode=trial.suggest_categorical("updates_per_episode", [1, 2, 4, 8]),
+            batch_episodes=trial.suggest_categorical("batch_episodes", [16, 32, 64]),
+            chi_actor=chi,
+            chi_critic=chi,
+        )
+    return dataclasses.replace(base, **options)
+
+
+def val_score(records: list[dict[str, Any]]) -> float:
+    """Mean over episodes of sum_rate · [sensing met], bps/Hz."""
+    return float(np.mean([r["sum_rate"] * r["sensing_ok"] for r in records]))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(prog="python -m lscbench.tune", description=__doc__.splitlines()[0])
+    parser.add_argument("--scheme", default="deeplsc", help=f"learning scheme to tune: {', '.join(TUNABLE)}")
+    parser.add_argument("--scenario", default="default", help="preset name (default, paper) or a .toml file")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a field")
+    parser.add_argument("--trials", type=int, required=True, help="trials in the study, earlier ones included (>= 1)")
+    parser.add_argument("--episodes", type=int, required=True, help="train episodes per trial (>= 4)")
+    parser.add_argument("--val-episodes", type=int, default=16, help="val episodes each score averages (>= 1)")
+    parser.add_argument("--timeout", type=float, default=None, help="stop starting trials after S seconds (> 0)")
+    parser.add_argument("--jobs", type=int, default=1, help="worker processes sharing the study (>= 1)")
+    parser.add_argument("--seed", type=int, default=0, help="training seed, episode seed and sampler seed (>= 0)")
+    parser.add_argument("--study", required=True, metavar="FILE.sqlite", help="the study's SQLite file (resumable)")
+    parser.add_argument("--write", action="store_true",
+                        help="write the best configuration to lscbench/agents/tuned/<scenario>.toml")
+    return parser
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """A validated tuning command."""
+
+    scheme: str
+    scenario: Scenario
+    scenario_name: str
+    episodes: int
+    val_episodes: int
+    trials: int
+    timeout: float | None
+    jobs: int
+    seed: int
+    storage: str
+    study_name: str
+
+
+def plan_study(args: argparse.Namespace) -> Plan:
+    """Validate every input before any work (harness §4)."""
+    if args.scheme not in TUNABLE:
+        raise ConfigError(f"--scheme: must be one of {', '.join(TUNABLE)}, got {args.scheme!r}")
+    scenario = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
+    for name, value, low in (("trials", args.trials, 1), ("episodes", args.episodes, CHECKPOINTS),
+                             ("val-episodes", args.val_episodes, 1), ("jobs", args.jobs, 1), ("seed", args.seed, 0)):
+        if value < low:
+            raise ConfigError(f"--{name}: must be an integer >= {low}, got {value}")
+    if args.timeout is not None and not args.timeout > 0:
+        raise ConfigError(f"--timeout: must be a number of seconds > 0, got {args.timeout}")
+    if not args.study.endswith((".sqlite", ".db")):
+        raise ConfigError(f"--study: must be an SQLite file ending in .sqlite or .db, got {args.study!r}")
+    stem = args.scenario.rsplit("/", 1)[-1].removesuffix(".toml")
+    name = stem if not args.set else f"{stem}-{scenario.content_hash()[:8]}"
+    study_name = f"{args.scheme}-{scenario.content_hash()}-e{args.episodes}-v{args.val_episodes}-s{args.seed}"
+    return Plan(args.scheme, scenario, name, args.episodes, args.val_episodes, args.trials, args.timeout, args.jobs,
+                args.seed, f"sqlite:///{args.study}", study_name)
+
+
+def open_study(plan: Plan):
+    """The study in ``plan.storage``, created on first use; trials of a killed worker fail after its heartbeat
+    stops and are retried once."""
+    import warnings
+
+    import optuna
+
+    with warnings.catch_warnings():  # the heartbeat is marked experimental; it is what makes a kill resumable
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        storage = optuna.storages.RDBStorage(
+            plan.storage, heartbeat_interval=30, grace_period=90,
+            heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1))
+    return optuna.create_study(
+        study_name=plan.study_name, storage=storage, direction="maximize", load_if_exists=True,
+        sampler=optuna.samplers.TPESampler(seed=plan.seed, n_startup_trials=8),
+        pruner=optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=1))
+
+
+def objective(plan: Plan):
+    """The function a trial evaluates: train, scoring on val at each checkpoint, and report for pruning."""
+    import optuna
+    import torch
+
+    from lscbench.agents import train_agent
+
+    torch.set_num_threads(1)
+    train = make_episodes(plan.scenario, plan.episodes, seed=plan.seed, split="train")
+    val = make_episodes(plan.scenario, plan.val_episodes, seed=plan.seed, split="val")
+    every = plan.episodes // CHECKPOINTS
+
+    def run(trial) -> float:
+        config = suggest_config(trial, SCHEMES[plan.scheme])
+        started, scores = time.perf_counter(), {}
+
+        def checkpoint(agent, finished: int) -> None:
+            records = agent.evaluate(val)
+            scores[finished] = val_score(records)
+            trial.set_user_attr(f"sensing_ok_share@{finished}", float(np.mean([r["sensing_ok"] for r in records])))
+            trial.set_user_attr(f"sum_rate@{finished}", float(np.mean([r["sum_rate"] for r in records])))
+            trial.report(scores[finished], finished)
+            if finished < plan.episodes and trial.should_prune():
+                trial.set_user_attr("wall_s", time.perf_counter() - started)
+                raise optuna.TrialPruned()
+
+        agent, _ = train_agent(plan.scenario, config, train, plan.seed, checkpoint_every=every,
+                               on_checkpoint=checkpoint)
+        if plan.episodes not in scores:  # the budget is not a multiple of the checkpoint interval
+            checkpoint(agent, plan.episodes)
+        trial.set_user_attr("wall_s", time.perf_counter() - started)
+        return scores[plan.episodes]
+
+    return run
+
+
+def work(plan: Plan, deadline: float | None) -> None:
+    """One worker: run trials until the study holds ``plan.trials`` finished ones or the deadline passes."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = open_study(plan)
+    stop = optuna.study.MaxTrialsCallback(
+        plan.trials, states=(optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED))
+    timeout = None if deadline is None else max(deadline - time.time(), 0.0)
+    if timeout != 0.0:
+        # A trial that raises is recorded as failed and the study goes on (harness §4).
+        study.optimize(objective(plan), timeout=timeout, callbacks=[stop, report], catch=(Exception,))
+
+
+def report(study, trial) -> None:
+    """One line per finished trial."""
+    value = "pruned" if trial.value is None else f"{trial.value:.2f}"
+    best = f"{study.best_value:.2f}" if any(t.value is not None for t in study.trials) else "-"
+    print(f"trial {trial.number}: {trial.state.name.lower()} {value} (best {best}, "
+          f"{trial.user_attrs.get('wall_s', float('nan')):.0f} s)", flush=True)
+
+
+def finished(study) -> list:
+    import optuna
+
+    states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    return [t for t in study.trials if t.state in states]
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        plan = plan_study(args)
+        import optuna  # the tune extra
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError:
+        print("error: --scheme: tuning needs Optuna; pip install 'lscbench[tune]'", file=sys.stderr)
+        return 2
+    started = time.time()
+    deadline = None if plan.timeout is None else started + plan.timeout
+    if plan.jobs == 1:
+        work(plan, deadline)
+    else:
+        context = multiprocessing.get_context("spawn")
+        workers = [context.Process(target=work, args=(plan, deadline)) for _ in range(plan.jobs)]
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join()
+    study = open_study(plan)
+    done = finished(study)
+    complete = [t for t in done if t.value is not None]
+    print(f"study {plan.study_name}: {len(complete)} complete, {len(done) - len(complete)} pruned, "
+          f"{time.time() - started:.0f} s in this call")
+    if not complete:
+        if args.write:
+            print("error: --write: no trial of the study has completed; nothing to write", file=sys.stderr)
+            return 1
+        return 0
+    best = study.best_trial
+    print(f"best: trial {best.number}, val score {best.value:.2f} bps/Hz, {best.params}")
+    if args.write:
+        config = suggest_config(optuna.trial.FixedTrial(best.params), SCHEMES[plan.scheme])
+        wall = sum(t.user_attrs.get("wall_s", 0.0) for t in done)
+        provenance = {
+            "scheme": plan.scheme, "scenario": plan.scenario_name, "scenario_hash": plan.scenario.content_hash(),
+            "study": plan.study_name, "trials_complete": len(complete), "trials_pruned": len(done) - len(complete),
+            "episodes_per_trial": plan.episodes, "val_episodes": plan.val_episodes, "val_score": best.value,
+            "best_trial": best.number, "seed": plan.seed, "trials_wall_s": round(wall, 1),
+            "commit": git_commit() or "unknown", "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        }
+        path = write_tuned(tuned_path(plan.scenario_name), config, provenance)
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
