@@ -141,6 +141,9 @@ def plan_comparison(args: argparse.Namespace, out: Path) -> Comparison:
         raise ConfigError("--ray-address: only with --executor ray")
     if args.resume and args.out is None:
         raise ConfigError("--resume: give the results directory to resume with --out")
+    for scenario in scenarios:
+        for name in names:
+            methods.get(name).check(scenario)
     versus = [_parse_versus(text, names) for text in args.vs]
     runs = args.runs or profile.runs
     agents_dir = str(out / "agents") if args.save_agents else None

@@ -11,6 +11,7 @@ and ``RewardConfig.sensing_attribution``) and, for Gymnasium learners, the wrapp
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -21,6 +22,7 @@ from lscbench.episodes import Episodes, make_episodes
 from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.constraints import collision_violations
 from lscbench.model.mobility import move_uavs, must_fly_straight
+from lscbench.model.record import episode_record
 from lscbench.model.reward import RewardConfig, episode_rewards, immediate_rewards, step_sensing_penalty
 from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.model.signal import sensing_snr, sum_rate
@@ -243,4 +245,24 @@ class SlotSensingPenalty(gym.Wrapper):
                         - step_sensing_penalty(snr, terminated, s, dense)[0])
         if terminated:
             info["slot_rewards"] = episode_rewards(core.rate, core.collided, core.snr, s, dense)[0]
+        return observation, reward, terminated, truncated, info
+
+
+class RecordEpisodes(gym.Wrapper):
+    """Calls ``on_episode`` with the system-model §7 record of every finished episode, scored from the core's
+    history by the harness's record function, plus its hash and ``episode_return``, the return the wrapped env
+    paid (Σ of the final ``slot_rewards``)."""
+
+    def __init__(self, env: gym.Env, on_episode: Callable[[dict[str, Any]], None]) -> None:
+        super().__init__(env)
+        self.on_episode = on_episode
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        if terminated:
+            core = _core(self.env)
+            record, _ = episode_record(core.scenario, core.positions[0], core.W[0], core.episodes.target[0],
+                                       core.episodes.uav_end[0])
+            self.on_episode(dict(record, episode_hash=core.episodes.hash(0),
+                                 episode_return=float(np.sum(info["slot_rewards"]))))
         return observation, reward, terminated, truncated, info

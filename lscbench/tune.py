@@ -29,7 +29,8 @@ from lscbench.harness.results import git_commit
 from lscbench.model.scenario import ConfigError, Scenario
 
 CHECKPOINTS = 4  # val evaluations per trial, the last at the end of its budget
-TUNABLE = tuple(name for name, config in SCHEMES.items() if config.algorithm in ("ddpg", "ac2"))
+# deeplsc-tuned is evaluated under the straight-flight rule, so only schemes that keep it can be tuned for it.
+TUNABLE = tuple(name for name, config in SCHEMES.items() if config.algorithm in ("ddpg", "ac2") and config.straight_rule)
 
 
 def suggest_config(trial, base: AgentConfig) -> AgentConfig:

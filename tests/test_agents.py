@@ -20,7 +20,7 @@ from lscbench.agents.augment import (
 )
 from lscbench.agents.networks import SequenceNet, applied_action, soft_update
 from lscbench.agents.replay import EpisodeReplay, SequenceBatch, TransitionReplay, augmented
-from lscbench.agents.updates import DDPGNets, returns_to_go, td_targets
+from lscbench.agents.updates import DDPGNets, DDPGSettings, returns_to_go, td_targets
 from lscbench.encoding import decode_action, encode_applied_action, encode_state
 from lscbench.env import BatchEnv
 from lscbench.episodes import Episodes
@@ -50,14 +50,14 @@ def test_applied_action_agrees_with_numpy_decoding_and_blocks_overridden_heading
     s = small_scenario()
     n_beam = s.action_dim - s.n_uavs
     y = torch.tensor(rng.uniform(-1, 1, (5, s.action_dim)), requires_grad=True)
-    fixed = torch.tensor(rng.random((5, s.n_uavs)) < 0.5)
-    fixed_heading = torch.tensor(rng.uniform(-1, 1, (5, s.n_uavs)))
-    out = applied_action(y, fixed, fixed_heading, n_beam)
+    straight = torch.tensor(rng.random((5, s.n_uavs)) < 0.5)
+    straight_heading = torch.tensor(rng.uniform(-1, 1, (5, s.n_uavs)))
+    out = applied_action(y, straight, straight_heading, n_beam)
     W, headings = decode_action(y.detach().numpy(), s)
-    headings = np.where(fixed.numpy(), np.pi * fixed_heading.numpy(), headings)
+    headings = np.where(straight.numpy(), np.pi * straight_heading.numpy(), headings)
     np.testing.assert_allclose(out.detach().numpy(), encode_applied_action(W, headings, s), atol=1e-12)
     out[:, n_beam:].sum().backward()
-    np.testing.assert_array_equal(y.grad[:, n_beam:].numpy(), (~fixed).numpy().astype(float))
+    np.testing.assert_array_equal(y.grad[:, n_beam:].numpy(), (~straight).numpy().astype(float))
 
 
 # rate, collided, average SNR (linear), expected reward: the four branches of eq. 16 (δ1 = 20, δ2 = 10).
@@ -147,7 +147,7 @@ def test_augmented_episodes_recompute_to_the_same_physics(rng):
         np.testing.assert_array_equal(collided, env.collided[0])
         rewards = episode_rewards(rate, collided, snr, s, config.reward())
         np.testing.assert_allclose(rewards, batch.rewards[k], rtol=1e-5)
-        np.testing.assert_array_equal(batch.fixed[k], experience.fixed[0][:, perm])
+        np.testing.assert_array_equal(batch.straight[k], experience.straight[0][:, perm])
         np.testing.assert_allclose(headings, np.pi * experience.actions[0][:, -s.n_uavs:][:, perm], rtol=1e-6)
 
 
@@ -184,8 +184,8 @@ def marked_episode(s: Scenario, mark: int, state_dim: int) -> SequenceBatch:
         actions=np.broadcast_to(1000 * mark + slots[:T, None], (1, T, A)).astype(np.float32),
         rewards=(1000 * mark + slots[None, :T]).astype(np.float32),
         last=last,
-        fixed=np.zeros((1, T + 1, s.n_uavs), dtype=bool),
-        fixed_heading=np.zeros((1, T + 1, s.n_uavs), dtype=np.float32),
+        straight=np.zeros((1, T + 1, s.n_uavs), dtype=bool),
+        straight_heading=np.zeros((1, T + 1, s.n_uavs), dtype=np.float32),
     )
 
 
@@ -245,7 +245,7 @@ def test_targets_bootstrap_stepwise_and_end_with_the_last_reward(scheme):
         agent.replay.add(experience)
         experience = agent.replay.sample(s.n_slots, np.random.default_rng(0))
     batch = agent.to_tensors(experience)
-    z = td_targets(nets, batch, agent.n_beam, 1.0, episodic)
+    z = td_targets(nets, batch, agent.n_beam, DDPGSettings(1.0, 1e-4, 1e-4, "policy", 1.0), episodic)
     last = batch.last.numpy()
     np.testing.assert_array_equal(z.numpy()[last], batch.rewards.numpy()[last])
     # Independent path: the target networks stepped one slot at a time, their hidden state carried along.
@@ -257,8 +257,8 @@ def test_targets_bootstrap_stepwise_and_end_with_the_last_reward(scheme):
             for t in context:
                 state = batch.states[b : b + 1, t : t + 1]
                 y, h_actor = agent.target_actor(state, h_actor)
-                a = applied_action(y, batch.fixed[b : b + 1, t : t + 1], batch.fixed_heading[b : b + 1, t : t + 1],
-                                   agent.n_beam)
+                a = applied_action(y, batch.straight[b : b + 1, t : t + 1],
+                                   batch.straight_heading[b : b + 1, t : t + 1], agent.n_beam)
                 q, h_critic = agent.target_critic(torch.cat([state, a], dim=-1), h_critic)
                 q_at[t] = float(q)
             for ell in range(batch.actions.shape[1]):
@@ -275,7 +275,7 @@ def test_returns_to_go():
 EXPLORING = [name for name, config in SCHEMES.items() if config.algorithm != "apg"]  # APG explores by gradients
 
 
-@pytest.mark.parametrize("scheme", [name for name in EXPLORING if SCHEMES[name].constrained])
+@pytest.mark.parametrize("scheme", [name for name in EXPLORING if SCHEMES[name].straight_rule])
 def test_missions_hold_under_maximal_exploration_noise(scheme):
     s = Scenario.preset("default")
     wild = dataclasses.replace(SCHEMES[scheme], noise_var_init=1e4, batch_episodes=2)
@@ -358,5 +358,13 @@ def test_agent_config_rejects_bad_values():
         AgentConfig(replay="prioritised")
     with pytest.raises(ConfigError, match="^batch_episodes: must be an integer >= 1"):
         AgentConfig(batch_episodes=0)
-    with pytest.raises(ConfigError, match="^tau_actor: must be in"):
-        AgentConfig(tau_actor=2.0)
+    with pytest.raises(ConfigError, match="^chi_actor: must be in"):
+        AgentConfig(chi_actor=2.0)
+    with pytest.raises(ConfigError, match="^critic_history: must be one of policy, stored, none"):
+        AgentConfig(critic_history="all")
+    with pytest.raises(ConfigError, match="^action_space: must be one of direct, span"):
+        AgentConfig(action_space="polar")
+    with pytest.raises(ConfigError, match="^sensing_attribution: must be one of episode, slot"):
+        AgentConfig(sensing_attribution="terminal")
+    with pytest.raises(ConfigError, match=r"^reward_scale: must be a number in \(0, inf\)"):
+        AgentConfig(reward_scale=0.0)

@@ -32,15 +32,15 @@ def _trained_actor(s: Scenario, config: AgentConfig, seed: int = 0) -> Agent:
     return train_agent(s, agent.config, make_episodes(s, 4, seed=seed, split="train"), seed)[0]
 
 
-@pytest.mark.parametrize("constrained, observe_mission", [(True, False), (False, True)])
-def test_rollout_matches_batch_env_step_for_step(constrained, observe_mission):
+@pytest.mark.parametrize("straight_rule, observe_mission", [(True, False), (False, True)])
+def test_rollout_matches_batch_env_step_for_step(straight_rule, observe_mission):
     s = Scenario.preset("default")
-    config = dataclasses.replace(SCHEMES["apg"], constrained=constrained, observe_mission=observe_mission)
+    config = dataclasses.replace(SCHEMES["apg"], straight_rule=straight_rule, observe_mission=observe_mission)
     agent = _trained_actor(s, config)
     episodes = make_episodes(s, 6, seed=3, split="eval")
     with torch.no_grad():
-        played = rollout(agent.actor, s, episodes, constrained, observe_mission)
-    env = BatchEnv(s, episodes, constrained, observe_mission=observe_mission)
+        played = rollout(agent.actor, s, episodes, straight_rule, config.formulation())
+    env = BatchEnv(s, episodes, straight_rule, formulation=config.formulation())
     obs, hidden = env.reset(), None
     for t in range(s.n_slots):
         np.testing.assert_array_equal(played.states[:, t].numpy(), obs)
@@ -52,7 +52,7 @@ def test_rollout_matches_batch_env_step_for_step(constrained, observe_mission):
         np.testing.assert_allclose(played.snr[:, t].numpy(), info["snr"], rtol=1e-12)
     flown = collided_moves(played.positions.numpy(), s.uav_altitude, episodes.target, s.d_min)
     np.testing.assert_array_equal(flown, env.collided)
-    assert played.straight.any() == constrained  # the rule did act where it applies
+    assert played.straight.any() == straight_rule  # the rule did act where it applies
 
 
 def test_training_return_is_eq16_where_nothing_collides():

@@ -46,12 +46,12 @@ def random_actions(rng, batch, scenario):
     return rng.normal(0.0, 0.8, (scenario.n_slots, batch, scenario.action_dim))
 
 
-@pytest.mark.parametrize("constrained", [True, False])
-def test_batch_env_matches_lsc_env_exactly(constrained):
+@pytest.mark.parametrize("straight_rule", [True, False])
+def test_batch_env_matches_lsc_env_exactly(straight_rule):
     s = Scenario.preset("default").replace(n_slots=36, d_min=40.0)  # d_min large enough to see collisions
     eps = make_episodes(s, 6, seed=5, split="train")
     actions = random_actions(np.random.default_rng(0), len(eps), s)
-    batch = BatchEnv(s, eps, constrained=constrained)
+    batch = BatchEnv(s, eps, straight_rule=straight_rule)
     obs_b = [batch.reset()]
     rewards_b = []
     for t in range(s.n_slots):
@@ -59,7 +59,7 @@ def test_batch_env_matches_lsc_env_exactly(constrained):
         obs_b.append(obs)
         rewards_b.append(reward)
     assert done
-    single = LSCEnv(s, constrained=constrained)
+    single = LSCEnv(s, straight_rule=straight_rule)
     collisions = 0
     for i in range(len(eps)):
         obs, _ = single.reset(options={"episode": (eps, i)})

@@ -74,6 +74,24 @@ def td_targets(nets: DDPGNets, batch: TensorBatch, n_beam: int, settings: DDPGSe
         return settings.reward_scale * batch.rewards + settings.gamma * (~batch.last) * q_next
 
 
+def actor_update(actor: Actor, critic: Critic, optimiser: torch.optim.Optimizer, batch: TensorBatch, n_beam: int,
+                 history: str) -> torch.Tensor:
+    """One Adam step of the actor on eq. 23, −mean Σ_ℓ Q(S_ℓ, π(S_ℓ)), through ``critic`` (left unchanged)."""
+    length = batch.actions.shape[1]
+    states = batch.states[:, :length]
+    critic.requires_grad_(False)  # the actor's gradient flows through the critic without updating it
+    try:
+        y = actor(states)[0]
+        actions = applied_action(y, batch.straight[:, :length], batch.straight_heading[:, :length], n_beam)
+        loss = -policy_q(critic, states, actions, batch.actions, history).sum(dim=1).mean()
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+    finally:
+        critic.requires_grad_(True)
+    return loss
+
+
 def ddpg_update(nets: DDPGNets, batch: TensorBatch, n_beam: int, settings: DDPGSettings,
                 episodic: bool) -> dict[str, float]:
     """One update: critic on eq. 22, actor on eq. 23 through the updated critic, then soft target updates."""
@@ -89,17 +107,7 @@ def ddpg_update(nets: DDPGNets, batch: TensorBatch, n_beam: int, settings: DDPGS
     critic_loss.backward()
     nets.critic_optimiser.step()
 
-    nets.critic.requires_grad_(False)  # the actor's gradient flows through the critic without updating it
-    try:
-        y = nets.actor(states)[0]
-        actions = applied_action(y, batch.straight[:, :length], batch.straight_heading[:, :length], n_beam)
-        actor_loss = -policy_q(nets.critic, states, actions, batch.actions, settings.critic_history).sum(dim=1).mean()
-        nets.actor_optimiser.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        nets.actor_optimiser.step()
-    finally:
-        nets.critic.requires_grad_(True)
-
+    actor_loss = actor_update(nets.actor, nets.critic, nets.actor_optimiser, batch, n_beam, settings.critic_history)
     soft_update(nets.target_actor, nets.actor, settings.chi_actor)
     soft_update(nets.target_critic, nets.critic, settings.chi_critic)
     return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}

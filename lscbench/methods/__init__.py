@@ -16,7 +16,7 @@ from lscbench.methods.base import (
 )
 from lscbench.methods.registry import get, names, parse_method_list, register
 
-from lscbench.methods import learning, model_based, reference  # noqa: E402,F401  (registers the methods)
+from lscbench.methods import learning, model_based, reference, sb3  # noqa: E402,F401  (registers the methods)
 
 __all__ = [
     "CausalMethod",

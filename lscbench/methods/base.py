@@ -92,6 +92,10 @@ class Method:
     """Set by a method with nothing to fit whose episodes are slow: the harness then splits its eval episodes into
     units of this many, so that workers overlap them (harness §3)."""
 
+    def check(self, scenario: Scenario) -> None:
+        """Refuse, with a one-line ``ConfigError``, what this method cannot run (a missing optional extra, a
+        missing tuned file): the harness asks before any work starts."""
+
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         """Prepare on the train split; returns one training record per training episode (none by default)."""
         return []

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lscbench.agents.config import SCHEMES, AgentConfig
+from lscbench.agents.tuned import load_tuned
 from lscbench.episodes import make_episodes
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
 from lscbench.methods.model_based import EngineBeams, fit_lambda, fit_straight_lambda, per_slot_target
@@ -36,6 +37,10 @@ class LearningMethod(CausalMethod):
     def config(cls) -> AgentConfig:
         return SCHEMES[cls.name]
 
+    def agent_config(self, scenario: Scenario) -> AgentConfig:
+        """The configuration this method trains with on ``scenario``."""
+        return self.config()
+
     def training_records(self, training_episodes: int) -> int:
         """How many training records ``fit`` reports: one per train episode, or one per APG gradient step."""
         config = self.config()
@@ -50,7 +55,7 @@ class LearningMethod(CausalMethod):
         from lscbench.agents import train_agent  # torch loads here, not when the methods are listed
 
         episodes = make_episodes(scenario, context.training_episodes, seed=context.seed, split="train")
-        self.agent, records = train_agent(scenario, self.config(), episodes, context.seed, context.device,
+        self.agent, records = train_agent(scenario, self.agent_config(scenario), episodes, context.seed, context.device,
                                           context.on_training_episode, beams)
         return records
 
@@ -141,6 +146,27 @@ class APGHybrid(LearningMethod):
         if self.agent is None:
             raise RuntimeError(f"{self.name}: start_episode before fit")
         return HybridPolicy(self.agent.policy(mission.uav_end), EngineBeams(self.config().design(scenario), self.lam))
+
+
+@register
+class TunedDeepLSC(LearningMethod):
+    """``deeplsc-tuned`` (methods.md §9): the core with the configuration ``python -m lscbench.tune`` committed for
+    the scenario (``lscbench/agents/tuned/``); a scenario without one is refused before any work."""
+
+    name = "deeplsc-tuned"
+
+    def training_records(self, training_episodes: int) -> int:
+        return training_episodes  # the study tunes DDPG or AC2: one record per train episode
+
+    def check(self, scenario: Scenario) -> None:
+        load_tuned(scenario)
+
+    def agent_config(self, scenario: Scenario) -> AgentConfig:
+        config, self.provenance = load_tuned(scenario)
+        return config
+
+    def fitted_parameters(self) -> dict:
+        return {"tuned": self.provenance}
 
 
 def _register_scheme(scheme: str) -> type[LearningMethod]:

@@ -1,0 +1,173 @@
+"""Reference learners from Stable-Baselines3 (methods.md §9), the optional extra ``rl``.
+
+``sb3-td3``, ``sb3-sac``, ``sb3-ppo`` and ``sb3-recurrentppo`` learn on the paper's formulation; each has a
+``-shaped`` twin on the formulation options of the environment (span beams, per-slot sensing charge, time
+feature; ``lscbench.env``'s wrappers). All train through the Gymnasium env on the profile's train episodes, in
+order, for the same number of slots as the core's learners (training episodes × T), record every training
+episode as the harness scores it, and act at evaluation as causal methods: the deterministic action for the
+slot's observation, decoded by the same ``Formulation``.
+
+Hyperparameters follow RL Zoo's continuous-control settings where the budget allows (``SETTINGS``); SB3 seeds
+its own generators from the training seed (its API has no generator argument).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from lscbench.encoding import Formulation, state_scale
+from lscbench.env import LSCEnv, RecordEpisodes, SlotSensingPenalty, SpanBeams, TimeFeature
+from lscbench.episodes import make_episodes
+from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
+from lscbench.methods.registry import register
+from lscbench.model.reward import RewardConfig
+from lscbench.model.scenario import ConfigError, Scenario
+
+EXTRA = "rl"
+
+
+@dataclass(frozen=True)
+class Learner:
+    """An SB3 algorithm and its settings."""
+
+    module: str
+    algorithm: str
+    policy: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    action_noise: float | None = None
+    """Std of TD3's Gaussian exploration noise, in units of the [−1, 1] action range."""
+
+
+# RL Zoo's MuJoCo-style settings; learning_starts is cut from 10000 to 25 episodes (1000 slots at T = 40),
+# since the quick budget is 12000 slots in all.
+_OFF_POLICY = {"learning_rate": 1e-3, "buffer_size": 200_000, "batch_size": 256, "learning_starts": 1000,
+               "gamma": 0.99, "policy_kwargs": {"net_arch": [256, 256]}}
+SETTINGS: dict[str, Learner] = {
+    "td3": Learner("stable_baselines3", "TD3", "MlpPolicy", dict(_OFF_POLICY), action_noise=0.1),
+    "sac": Learner("stable_baselines3", "SAC", "MlpPolicy", dict(_OFF_POLICY, learning_rate=3e-4)),
+    "ppo": Learner("stable_baselines3", "PPO", "MlpPolicy",
+                   {"n_steps": 1024, "batch_size": 64, "n_epochs": 10, "learning_rate": 3e-4, "gae_lambda": 0.95,
+                    "gamma": 0.99, "ent_coef": 0.0, "clip_range": 0.2}),
+    "recurrentppo": Learner("sb3_contrib", "RecurrentPPO", "MlpLstmPolicy",
+                            {"n_steps": 1024, "batch_size": 128, "n_epochs": 10, "learning_rate": 3e-4,
+                             "gae_lambda": 0.95, "gamma": 0.99, "ent_coef": 0.0}),
+}
+SHAPED = Formulation(time_feature=True, action_space="span")
+
+
+def rollout_slots(training_episodes: int, n_slots: int, most: int = 1024) -> int:
+    """PPO's rollout length: whole episodes, as many as fit in ``most`` slots while dividing the budget, so that
+    learning stops exactly at the budget (a rollout is always collected in full)."""
+    per_rollout = max(k for k in range(1, training_episodes + 1)
+                      if training_episodes % k == 0 and (k * n_slots <= most or k == 1))
+    return per_rollout * n_slots
+
+
+def extra_installed(module: str) -> bool:
+    return importlib.util.find_spec(module) is not None and importlib.util.find_spec("stable_baselines3") is not None
+
+
+class SB3Method(CausalMethod):
+    """One SB3 learner on one formulation; subclasses set ``learner`` and ``shaped``."""
+
+    learning = True
+    learner: Learner
+    shaped: bool = False
+
+    def __init__(self) -> None:
+        self.model = None
+        self.formulation = SHAPED if self.shaped else Formulation()
+
+    def check(self, scenario: Scenario) -> None:
+        if not extra_installed(self.learner.module):
+            raise ConfigError(f"{self.name}: needs the optional extra '{EXTRA}' (stable-baselines3, sb3-contrib); "
+                              f"pip install 'lscbench[{EXTRA}]'")
+
+    def training_records(self, training_episodes: int) -> int:
+        return training_episodes
+
+    def make_env(self, scenario: Scenario, episodes, on_episode):
+        """The training env: ``LSCEnv`` over ``episodes`` in order, wrapped as the formulation says, recording
+        every finished episode with the harness's record function and the return the learner was paid."""
+        env = LSCEnv(scenario, episodes=episodes, reward=RewardConfig())
+        if self.shaped:
+            env = SpanBeams(TimeFeature(SlotSensingPenalty(env)))
+        return RecordEpisodes(env, on_episode)
+
+    def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
+        self.check(scenario)
+        algorithm = getattr(importlib.import_module(self.learner.module), self.learner.algorithm)
+        records: list[dict] = []
+
+        def on_episode(record: dict) -> None:
+            records.append(dict(record, episode=len(records)))
+            context.on_training_episode(records[-1])
+
+        episodes = make_episodes(scenario, context.training_episodes, seed=context.seed, split="train")
+        env = self.make_env(scenario, episodes, on_episode)
+        kwargs = dict(self.learner.kwargs)
+        if "n_steps" in kwargs:
+            kwargs["n_steps"] = rollout_slots(context.training_episodes, scenario.n_slots, kwargs["n_steps"])
+            kwargs["batch_size"] = min(kwargs["batch_size"], kwargs["n_steps"])
+        if self.learner.action_noise is not None:
+            from stable_baselines3.common.noise import NormalActionNoise
+
+            dim = env.action_space.shape[0]
+            kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), np.full(dim, self.learner.action_noise))
+        env.reset(seed=context.seed)
+        self.model = algorithm(self.learner.policy, env, seed=context.seed, device=context.device, verbose=0,
+                               **kwargs)
+        self.model.learn(total_timesteps=context.training_episodes * scenario.n_slots)
+        return records
+
+    def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> "SB3Policy":
+        if self.model is None:
+            raise RuntimeError(f"{self.name}: start_episode before fit")
+        return SB3Policy(self.model, self.formulation, scenario, mission.uav_end,
+                         recurrent=self.learner.algorithm == "RecurrentPPO")
+
+    def save(self, directory) -> None:
+        if self.model is None:
+            raise RuntimeError(f"{self.name}: save before fit")
+        directory.mkdir(parents=True, exist_ok=True)
+        self.model.save(directory / "model.zip")
+
+
+class SB3Policy:
+    """The trained model's deterministic action for each slot's observation."""
+
+    def __init__(self, model, formulation: Formulation, scenario: Scenario, uav_end: np.ndarray,
+                 recurrent: bool) -> None:
+        self.model, self.formulation, self.scenario = model, formulation, scenario
+        self.uav_end, self.scale = uav_end, state_scale(scenario)
+        self.recurrent, self.memory = recurrent, None
+
+    def decide(self, state: SlotState) -> Decision:
+        s, f = self.scenario, self.formulation
+        obs = f.observe(state.Hc[None], state.hs[None], state.positions[None], state.t, self.uav_end[None], s,
+                        self.scale)
+        if self.recurrent:
+            action, self.memory = self.model.predict(obs, state=self.memory, episode_start=np.array([state.t == 0]),
+                                                     deterministic=True)
+        else:
+            action, _ = self.model.predict(obs, deterministic=True)
+        W, headings = f.decode(np.asarray(action, dtype=float), state.Hc[None], state.hs[None], s)
+        return Decision(W[0], headings[0])
+
+
+def _register(key: str, shaped: bool) -> None:
+    name = f"sb3-{key}" + ("-shaped" if shaped else "")
+    formulation = "span beams, per-slot sensing charge and a time feature" if shaped else "the paper's formulation"
+    doc = f"Stable-Baselines3's {SETTINGS[key].algorithm} on {formulation} (methods.md §9)."
+    register(type(f"SB3_{key}{'_shaped' if shaped else ''}", (SB3Method,),
+                  {"name": name, "learner": SETTINGS[key], "shaped": shaped, "__doc__": doc, "__module__": __name__}))
+
+
+for _key in SETTINGS:
+    for _shaped in (False, True):
+        _register(_key, _shaped)
