@@ -46,17 +46,20 @@ def suggest_config(trial, base: AgentConfig) -> AgentConfig:
         "sensing_attribution": trial.suggest_categorical("sensing_attribution", ["episode", "slot"]),
         "time_feature": trial.suggest_categorical("time_feature", [False, True]),
         "reward_scale": trial.suggest_float("reward_scale", 1e-3, 1.0, log=True),
-        "lr_actor": trial.suggest_float("lr_actor", 1e-5, 1e-3, log=True),
+        "lr_actor": trial.suggest_float("lr_actor", 1e-5, 3e-3, log=True),
         "lr_critic": trial.suggest_float("lr_critic", 1e-4, 3e-3, log=True),
+        "hidden": trial.suggest_categorical("hidden", [64, 128, 256]),
         "augment": False,
     }
     if base.algorithm == "ddpg":
         options.update(
+            # γ < 1 trades the heading's long-run value for an easier, nearly per-slot critic (beams are bandits).
+            gamma=trial.suggest_categorical("gamma", [0.0, 0.5, 0.9, 0.99, 1.0]),
             critic_history=trial.suggest_categorical("critic_history", ["policy", "stored", "none"]),
             noise_var_init=trial.suggest_float("noise_var_init", 1e-3, 0.9, log=True),
             noise_relative=trial.suggest_categorical("noise_relative", [False, True]),
             noise_decay_rate=trial.suggest_categorical("noise_decay_rate", [0.99, 0.995, 0.999]),
-            updates_per_episode=trial.suggest_categorical("updates_per_episode", [1, 2, 4, 8]),
+            updates_per_episode=trial.suggest_categorical("updates_per_episode", [1, 2, 4, 8, 16]),
             batch_episodes=trial.suggest_categorical("batch_episodes", [16, 32, 64]),
             chi_actor=chi,
             chi_critic=chi,
@@ -186,9 +189,11 @@ def work(plan: Plan, deadline: float | None) -> None:
     stop = optuna.study.MaxTrialsCallback(
         plan.trials, states=(optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED))
     timeout = None if deadline is None else max(deadline - time.time(), 0.0)
-    if timeout != 0.0:
+    remaining = plan.trials - len(finished(study))
+    if remaining > 0 and timeout != 0.0:  # the callback then stops the workers together at the study's total
         # A trial that raises is recorded as failed and the study goes on (harness §4).
-        study.optimize(objective(plan), timeout=timeout, callbacks=[stop, report], catch=(Exception,))
+        study.optimize(objective(plan), n_trials=remaining, timeout=timeout, callbacks=[stop, report],
+                       catch=(Exception,))
 
 
 def report(study, trial) -> None:

@@ -113,13 +113,13 @@ class SB3Method(CausalMethod):
         kwargs = dict(self.learner.kwargs)
         if "n_steps" in kwargs:
             kwargs["n_steps"] = rollout_slots(context.training_episodes, scenario.n_slots, kwargs["n_steps"])
-            kwargs["batch_size"] = min(kwargs["batch_size"], kwargs["n_steps"])
+            # the largest mini-batch up to the configured one that divides the rollout (no truncated batch)
+            kwargs["batch_size"] = max(k for k in range(1, kwargs["batch_size"] + 1) if kwargs["n_steps"] % k == 0)
         if self.learner.action_noise is not None:
             from stable_baselines3.common.noise import NormalActionNoise
 
             dim = env.action_space.shape[0]
             kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), np.full(dim, self.learner.action_noise))
-        env.reset(seed=context.seed)
         self.model = algorithm(self.learner.policy, env, seed=context.seed, device=context.device, verbose=0,
                                **kwargs)
         self.model.learn(total_timesteps=context.training_episodes * scenario.n_slots)

@@ -1,0 +1,89 @@
+"""The Stable-Baselines3 reference learners (methods.md §9): refused without the extra, trained on the profile's
+train episodes in order and for exactly its budget, recorded per episode, deterministic, and fed at evaluation
+the observation the wrapped env gave them in training."""
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from lscbench import Scenario, compare, make_episodes, methods
+from lscbench.harness.evaluate import Unit, run_unit
+from lscbench.methods.base import SlotState
+from lscbench.methods.sb3 import SB3Policy, rollout_slots
+from lscbench.model.channel import uav_channels
+from lscbench.profiles import Profile
+
+pytest.importorskip("stable_baselines3")  # the optional extra rl; CI installs it
+
+TINY = Profile("tiny", training_episodes=6, runs=1, fit_episodes=1)
+
+
+def small() -> Scenario:
+    return Scenario.preset("default").replace(n_uavs=2, n_slots=20, uav_speed=20.0)
+
+
+def test_without_the_extra_a_learner_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
+    real = importlib.util.find_spec
+    hidden = ("stable_baselines3", "sb3_contrib")
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name.startswith(hidden) else real(name, *a))
+    out = tmp_path / "x"
+    assert compare.main(["--methods", "random,sb3-ppo", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err == "error: sb3-ppo: needs the optional extra 'rl' (stable-baselines3, sb3-contrib); " \
+                  "pip install 'lscbench[rl]'\n"
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("method", ["sb3-td3", "sb3-ppo-shaped", "sb3-recurrentppo"])
+def test_trains_on_the_train_episodes_in_order_for_exactly_the_budget(method):
+    s = small()
+    results = [run_unit(Unit(method, 0, s, 2, 0, TINY)) for _ in range(2)]
+    for result in results:
+        assert not result.errors and [r["status"] for r in result.episodes] == ["ok", "ok"]
+    train = make_episodes(s, TINY.training_episodes, seed=0, split="train")
+    curves = results[0].curves
+    assert [r["episode"] for r in curves] == list(range(TINY.training_episodes))
+    assert [r["episode_hash"] for r in curves] == [train.hash(i) for i in range(TINY.training_episodes)]
+    assert all(r["mission_ok"] for r in curves)  # the straight-flight rule holds in training too
+    assert [r["sum_rate"] for r in results[0].episodes] == [r["sum_rate"] for r in results[1].episodes]
+    assert [r["sum_rate"] for r in curves] == [r["sum_rate"] for r in results[1].curves]
+
+
+def test_ppo_rollouts_divide_the_budget():
+    assert rollout_slots(300, 40) == 1000 and rollout_slots(20, 40) == 800 and rollout_slots(7, 200) == 200
+
+
+class ReplayModel:
+    """Stands in for a trained model: records what it is shown and answers with given actions."""
+
+    def __init__(self, actions):
+        self.actions, self.seen = actions, []
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        self.seen.append(np.array(obs))
+        return self.actions[len(self.seen) - 1][None], state
+
+
+@pytest.mark.parametrize("method", ["sb3-td3", "sb3-sac-shaped"])
+def test_evaluation_sees_the_observation_training_saw(method):
+    s = small()
+    learner = methods.get(method)
+    episodes = make_episodes(s, 1, seed=1, split="train")
+    env = learner.make_env(s, episodes, lambda record: None)
+    obs, _ = env.reset()
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (s.n_slots, env.action_space.shape[0])).astype(np.float32)
+    trained_on = [obs]
+    for t in range(s.n_slots):
+        obs, *_ = env.step(actions[t])
+        trained_on.append(obs)
+    core = env.unwrapped.core
+    model = ReplayModel(actions)
+    policy = SB3Policy(model, learner.formulation, s, episodes.uav_end[0], recurrent=False)
+    for t in range(s.n_slots):
+        u = core.positions[0, t]
+        decision = policy.decide(SlotState(t, uav_channels(u, s), core._hs[0, t], u))
+        np.testing.assert_allclose(model.seen[t][0], trained_on[t], rtol=1e-6)
+        np.testing.assert_allclose(decision.W, core.W[0, t], rtol=1e-6, atol=1e-9 * np.abs(core.W).max())
+

@@ -1,0 +1,67 @@
+"""``python -m lscbench.tune`` and ``deeplsc-tuned`` (harness §7, methods.md §9): bad input, a resumable study
+scored on the val split only, the written file and its provenance, and the refusal without a tuned file."""
+
+import optuna
+import pytest
+
+from lscbench import Scenario, compare, tune
+from lscbench.agents import SCHEMES
+from lscbench.agents.tuned import load_tuned
+from lscbench.model.scenario import ConfigError
+
+SMALL = ["--set", "n_uavs=2", "--set", "n_slots=20", "--set", "uav_speed=20"]
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"--scheme": "apg"}, "error: --scheme: must be one of deeplsc,"),
+    ({"--trials": "0"}, "error: --trials: must be an integer >= 1, got 0"),
+    ({"--episodes": "2"}, "error: --episodes: must be an integer >= 4, got 2"),
+    ({"--timeout": "-1"}, "error: --timeout: must be a number of seconds > 0"),
+    ({"--study": "study.txt"}, "error: --study: must be an SQLite file ending in .sqlite or .db"),
+    ({"--set": "n_uavs=0"}, "error: n_uavs: must be"),
+])
+def test_bad_input_is_one_line(tmp_path, capsys, change, message):
+    options = {"--trials": "2", "--episodes": "8", "--study": str(tmp_path / "s.sqlite"), **change}
+    assert tune.main([item for pair in options.items() for item in pair]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(message) and err.count("\n") == 1
+    assert not (tmp_path / "s.sqlite").exists()
+
+
+def test_a_study_resumes_scores_on_val_only_and_writes_its_best(tmp_path, monkeypatch, capsys):
+    splits = []
+    real = tune.make_episodes
+
+    def spy(scenario, n, seed=0, split="eval", **kwargs):
+        splits.append(split)
+        return real(scenario, n, seed=seed, split=split, **kwargs)
+
+    monkeypatch.setattr(tune, "make_episodes", spy)
+    monkeypatch.setattr(tune, "tuned_path", lambda name: tmp_path / "tuned" / f"{name}.toml")
+    study = tmp_path / "s.sqlite"
+    argv = ["--trials", "2", "--episodes", "4", "--val-episodes", "2", "--study", str(study), *SMALL]
+    assert tune.main(argv) == 0
+    assert set(splits) == {"train", "val"}  # the eval split is never drawn
+    assert tune.main(argv + ["--write"]) == 0  # the study already holds 2 trials: none is run again
+    plan = tune.plan_study(tune.build_parser().parse_args(argv))
+    trials = optuna.load_study(study_name=plan.study_name, storage=plan.storage).trials
+    assert len(trials) == 2 and all(len(t.intermediate_values) == 4 for t in trials if t.value is not None)
+    out = capsys.readouterr().out
+    assert "wrote" in out
+    config, provenance = load_tuned(plan.scenario, tmp_path / "tuned")
+    best = max((t for t in trials if t.value is not None), key=lambda t: t.value)
+    assert config == tune.suggest_config(optuna.trial.FixedTrial(best.params), SCHEMES["deeplsc"])
+    assert provenance["val_score"] == best.value and provenance["episodes_per_trial"] == 4
+    assert provenance["scenario_hash"] == plan.scenario.content_hash() and provenance["seed"] == 0
+    assert tune.main(argv[:1] + ["3"] + argv[2:]) == 0  # a larger --trials adds trials to the same study
+    assert len(optuna.load_study(study_name=plan.study_name, storage=plan.storage).trials) == 3
+
+
+def test_deeplsc_tuned_without_a_file_is_refused_before_any_work(tmp_path, capsys):
+    out = tmp_path / "x"
+    assert compare.main(["--methods", "deeplsc-tuned", "--set", "n_uavs=3", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "lscbench/agents/tuned" in err and "python -m lscbench.tune" in err
+    assert not out.exists()
+    with pytest.raises(ConfigError, match="^deeplsc-tuned: no tuned configuration"):
+        load_tuned(Scenario.preset("default").replace(n_uavs=3))
