@@ -197,18 +197,25 @@ def work(plan: Plan, deadline: float | None) -> None:
 
 
 def report(study, trial) -> None:
-    """One line per finished trial."""
-    value = "pruned" if trial.value is None else f"{trial.value:.2f}"
-    best = f"{study.best_value:.2f}" if any(t.value is not None for t in study.trials) else "-"
+    """One line per finished trial (a pruned trial shows its last intermediate score)."""
+    best = f"{study.best_value:.2f}" if complete(study) else "-"
+    value = "failed" if trial.value is None else f"{trial.value:.2f}"
     print(f"trial {trial.number}: {trial.state.name.lower()} {value} (best {best}, "
           f"{trial.user_attrs.get('wall_s', float('nan')):.0f} s)", flush=True)
 
 
 def finished(study) -> list:
+    """The trials that count towards ``--trials``: completed and pruned ones."""
     import optuna
 
     states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
     return [t for t in study.trials if t.state in states]
+
+
+def complete(study) -> list:
+    import optuna
+
+    return [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -234,11 +241,10 @@ def main(argv: list[str] | None = None) -> int:
         for w in workers:
             w.join()
     study = open_study(plan)
-    done = finished(study)
-    complete = [t for t in done if t.value is not None]
-    print(f"study {plan.study_name}: {len(complete)} complete, {len(done) - len(complete)} pruned, "
+    done, full = finished(study), complete(study)
+    print(f"study {plan.study_name}: {len(full)} complete, {len(done) - len(full)} pruned, "
           f"{time.time() - started:.0f} s in this call")
-    if not complete:
+    if not full:
         if args.write:
             print("error: --write: no trial of the study has completed; nothing to write", file=sys.stderr)
             return 1
@@ -250,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
         wall = sum(t.user_attrs.get("wall_s", 0.0) for t in done)
         provenance = {
             "scheme": plan.scheme, "scenario": plan.scenario_name, "scenario_hash": plan.scenario.content_hash(),
-            "study": plan.study_name, "trials_complete": len(complete), "trials_pruned": len(done) - len(complete),
+            "study": plan.study_name, "trials_complete": len(full), "trials_pruned": len(done) - len(full),
             "episodes_per_trial": plan.episodes, "val_episodes": plan.val_episodes, "val_score": best.value,
             "best_trial": best.number, "seed": plan.seed, "trials_wall_s": round(wall, 1),
             "commit": git_commit() or "unknown", "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),

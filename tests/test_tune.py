@@ -45,11 +45,11 @@ def test_a_study_resumes_scores_on_val_only_and_writes_its_best(tmp_path, monkey
     assert tune.main(argv + ["--write"]) == 0  # the study already holds 2 trials: none is run again
     plan = tune.plan_study(tune.build_parser().parse_args(argv))
     trials = optuna.load_study(study_name=plan.study_name, storage=plan.storage).trials
-    assert len(trials) == 2 and all(len(t.intermediate_values) == 4 for t in trials if t.value is not None)
+    assert len(trials) == 2 and all(len(t.intermediate_values) == 4 for t in trials if t.state.name == "COMPLETE")
     out = capsys.readouterr().out
     assert "wrote" in out
     config, provenance = load_tuned(plan.scenario, tmp_path / "tuned")
-    best = max((t for t in trials if t.value is not None), key=lambda t: t.value)
+    best = max((t for t in trials if t.state.name == "COMPLETE"), key=lambda t: t.value)
     assert config == tune.suggest_config(optuna.trial.FixedTrial(best.params), SCHEMES["deeplsc"])
     assert provenance["val_score"] == best.value and provenance["episodes_per_trial"] == 4
     assert provenance["scenario_hash"] == plan.scenario.content_hash() and provenance["seed"] == 0

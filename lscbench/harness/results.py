@@ -28,7 +28,8 @@ from lscbench.files import atomic_write, write_json, write_text  # noqa: F401  (
 UNITS = "units"
 TABLES = ("episodes", "slots", "curves")
 
-PACKAGES = ("lscbench", "numpy", "scipy", "pandas", "pyarrow", "torch", "cvxpy", "clarabel", "casadi", "gymnasium")
+PACKAGES = ("lscbench", "numpy", "scipy", "pandas", "pyarrow", "torch", "cvxpy", "clarabel", "casadi", "gymnasium",
+            "stable-baselines3", "sb3-contrib")
 
 
 def write_parquet(path: Path, frame: pd.DataFrame) -> None:
