@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import multiprocessing
 import sys
 import time
@@ -65,6 +66,19 @@ def suggest_config(trial, base: AgentConfig) -> AgentConfig:
             chi_critic=chi,
         )
     return dataclasses.replace(base, **options)
+
+
+class RecordedTrial:
+    """Answers ``suggest_config`` with a finished trial's values, and with ``base``'s own for an option the trial's
+    study did not search (a study made before the option joined the space ran with the default)."""
+
+    def __init__(self, params: dict[str, Any], base: AgentConfig) -> None:
+        self.params, self.base = params, base
+
+    def _value(self, name: str, *args, **kwargs) -> Any:
+        return self.params[name] if name in self.params else getattr(self.base, name)
+
+    suggest_float = suggest_categorical = _value
 
 
 def val_score(records: list[dict[str, Any]]) -> float:
@@ -222,12 +236,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         plan = plan_study(args)
-        import optuna  # the tune extra
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except ImportError:
-        print("error: --scheme: tuning needs Optuna; pip install 'lscbench[tune]'", file=sys.stderr)
+    if importlib.util.find_spec("optuna") is None or importlib.util.find_spec("tomli_w") is None:
+        print("error: tuning needs the optional extra 'tune' (optuna, tomli-w); pip install 'lscbench[tune]'",
+              file=sys.stderr)
         return 2
     started = time.time()
     deadline = None if plan.timeout is None else started + plan.timeout
@@ -252,13 +266,14 @@ def main(argv: list[str] | None = None) -> int:
     best = study.best_trial
     print(f"best: trial {best.number}, val score {best.value:.2f} bps/Hz, {best.params}")
     if args.write:
-        config = suggest_config(optuna.trial.FixedTrial(best.params), SCHEMES[plan.scheme])
+        config = suggest_config(RecordedTrial(best.params, SCHEMES[plan.scheme]), SCHEMES[plan.scheme])
         wall = sum(t.user_attrs.get("wall_s", 0.0) for t in done)
         provenance = {
             "scheme": plan.scheme, "scenario": plan.scenario_name, "scenario_hash": plan.scenario.content_hash(),
             "study": plan.study_name, "trials_complete": len(full), "trials_pruned": len(done) - len(full),
             "episodes_per_trial": plan.episodes, "val_episodes": plan.val_episodes, "val_score": best.value,
-            "best_trial": best.number, "seed": plan.seed, "trials_wall_s": round(wall, 1),
+            "best_trial": best.number, "searched": sorted(best.params), "seed": plan.seed,
+            "trials_wall_s": round(wall, 1),
             "commit": git_commit() or "unknown", "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         }
         path = write_tuned(tuned_path(plan.scenario_name), config, provenance)

@@ -65,3 +65,14 @@ def test_deeplsc_tuned_without_a_file_is_refused_before_any_work(tmp_path, capsy
     assert not out.exists()
     with pytest.raises(ConfigError, match="^deeplsc-tuned: no tuned configuration"):
         load_tuned(Scenario.preset("default").replace(n_uavs=3))
+
+
+def test_a_trial_of_an_older_space_is_rebuilt_with_the_defaults_it_ran_with():
+    base = SCHEMES["deeplsc"]
+    params = {"chi": 0.01, "action_space": "span", "sensing_attribution": "slot", "time_feature": True,
+              "reward_scale": 0.02, "lr_actor": 1e-5, "lr_critic": 2e-4, "critic_history": "stored",
+              "noise_var_init": 0.006, "noise_relative": False, "noise_decay_rate": 0.999, "updates_per_episode": 1,
+              "batch_episodes": 32}  # no gamma, no hidden: the first committed study did not search them
+    config = tune.suggest_config(tune.RecordedTrial(params, base), base)
+    assert config.gamma == base.gamma and config.hidden == base.hidden and not config.augment
+    assert (config.chi_actor, config.chi_critic, config.action_space) == (0.01, 0.01, "span")
