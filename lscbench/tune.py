@@ -152,10 +152,13 @@ def open_study(plan: Plan):
         storage = optuna.storages.RDBStorage(
             plan.storage, heartbeat_interval=30, grace_period=90,
             heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1))
-    return optuna.create_study(
+    study = optuna.create_study(
         study_name=plan.study_name, storage=storage, direction="maximize", load_if_exists=True,
         sampler=optuna.samplers.TPESampler(seed=plan.seed, n_startup_trials=8),
         pruner=optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=1))
+    if "commit" not in study.user_attrs:  # the code its trials run, for the provenance of --write
+        study.set_user_attr("commit", git_commit() or "unknown")
+    return study
 
 
 def objective(plan: Plan):
@@ -274,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
             "episodes_per_trial": plan.episodes, "val_episodes": plan.val_episodes, "val_score": best.value,
             "best_trial": best.number, "searched": sorted(best.params), "seed": plan.seed,
             "trials_wall_s": round(wall, 1),
-            "commit": git_commit() or "unknown", "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "commit": study.user_attrs["commit"], "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         }
         path = write_tuned(tuned_path(plan.scenario_name), config, provenance)
         print(f"wrote {path}")
