@@ -4,7 +4,7 @@ scored on the val split only, the written file and its provenance, and the refus
 import optuna
 import pytest
 
-from lscbench import Scenario, compare, tune
+from lscbench import Scenario, compare, methods, tune
 from lscbench.agents import SCHEMES
 from lscbench.agents.tuned import load_tuned
 from lscbench.model.scenario import ConfigError
@@ -76,3 +76,13 @@ def test_a_trial_of_an_older_space_is_rebuilt_with_the_defaults_it_ran_with():
     config = tune.suggest_config(tune.RecordedTrial(params, base), base)
     assert config.gamma == base.gamma and config.hidden == base.hidden and not config.augment
     assert (config.chi_actor, config.chi_critic, config.action_space) == (0.01, 0.01, "span")
+
+
+def test_the_committed_default_file_is_the_one_deeplsc_tuned_trains_with():
+    s = Scenario.preset("default")
+    method = methods.get("deeplsc-tuned")
+    method.check(s)  # a committed file: not refused
+    config, provenance = load_tuned(s)
+    assert method.agent_config(s) == config and config.straight_rule
+    assert provenance["scenario_hash"] == s.content_hash() and provenance["episodes_per_trial"] == 300
+    assert provenance["trials_complete"] + provenance["trials_pruned"] >= 40  # a real search, not three trials
