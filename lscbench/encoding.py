@@ -155,17 +155,6 @@ def span_to_direct(y, Hc, hs, scenario: Scenario):
     return out
 
 
-def stored_action(y, headings, n_beam: int) -> np.ndarray:
-    """The action as applied (methods.md §4), in the learner's action layout: the beam part y[:n_beam] at unit
-    norm (for direct actions this is W/√P_max), then the flown headings as wrap(a)/π.
-
-    y: (..., action_dim) actor outputs as played; headings: (..., M) rad, as flown (straight flights included).
-    """
-    beams = y[..., :n_beam]
-    norm = np.linalg.norm(beams, axis=-1, keepdims=True)
-    return np.concatenate([beams / np.maximum(norm, 1e-12), wrap_angle(headings) / np.pi], axis=-1)
-
-
 @dataclass(frozen=True)
 class Formulation:
     """What a learner observes and how its action is read (methods.md §9); the defaults are the paper's."""
@@ -191,6 +180,16 @@ class Formulation:
         """S(t) as this formulation encodes it (``encode_state``'s shapes), on numpy or torch."""
         mission = (uav_end, t) if self.observe_mission else None
         return encode_state(Hc, hs, positions, scenario, scale, mission, t if self.time_feature else None)
+
+    def stored_action(self, y: np.ndarray, W: np.ndarray, headings: np.ndarray, scenario: Scenario) -> np.ndarray:
+        """The action as applied (methods.md §4), in the learner's layout (..., action_dim): for direct actions
+        ``encode_applied_action`` of W (..., N, M+N); for span ones the played coefficients y (..., action_dim)
+        at unit norm. Both end with the flown headings (..., M) rad as wrap(a)/π."""
+        if self.action_space == "direct":
+            return encode_applied_action(W, headings, scenario)
+        coefficients = y[..., : -scenario.n_uavs]
+        norm = np.linalg.norm(coefficients, axis=-1, keepdims=True)
+        return np.concatenate([coefficients / np.maximum(norm, 1e-12), wrap_angle(headings) / np.pi], axis=-1)
 
     def decode(self, y, Hc, hs, scenario: Scenario):
         """Action y (..., action_dim) → W (..., N, M+N) at P_max and headings (..., M) rad; H_c (..., N, M) and

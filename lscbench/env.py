@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from lscbench.encoding import Formulation, span_action_dim, span_to_direct, state_dim, state_scale, time_feature
+from lscbench.encoding import Formulation, span_action_dim, span_to_direct, state_scale, time_feature
 from lscbench.episodes import Episodes, make_episodes
 from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.constraints import collision_violations
@@ -163,7 +163,7 @@ class LSCEnv(gym.Env):
         self.formulation = Formulation(observe_mission=observe_mission)
         self.episodes = episodes
         self.played = 0
-        dim = state_dim(self.scenario, observe_mission)
+        dim = self.formulation.state_dim(self.scenario)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self.scenario.action_dim,), dtype=np.float32)
         self._core: BatchEnv | None = None
@@ -246,6 +246,20 @@ class SlotSensingPenalty(gym.Wrapper):
         if terminated:
             info["slot_rewards"] = episode_rewards(core.rate, core.collided, core.snr, s, dense)[0]
         return observation, reward, terminated, truncated, info
+
+
+def with_options(env: gym.Env, formulation: Formulation, sensing_attribution: str = "episode") -> gym.Env:
+    """``env`` (an ``LSCEnv`` of the paper's formulation) wrapped so that it reads actions, observes and pays as
+    ``BatchEnv(reward=RewardConfig(sensing_attribution=...), formulation=formulation)`` would."""
+    if formulation.observe_mission:
+        raise ConfigError("observe_mission: an LSCEnv option (observe_mission=True), not a wrapper")
+    if sensing_attribution == "slot":
+        env = SlotSensingPenalty(env)
+    if formulation.time_feature:
+        env = TimeFeature(env)
+    if formulation.action_space == "span":
+        env = SpanBeams(env)
+    return env
 
 
 class RecordEpisodes(gym.Wrapper):

@@ -31,7 +31,8 @@ from lscbench.model.scenario import ConfigError, Scenario
 
 CHECKPOINTS = 4  # val evaluations per trial, the last at the end of its budget
 # deeplsc-tuned is evaluated under the straight-flight rule, so only schemes that keep it can be tuned for it.
-TUNABLE = tuple(name for name, config in SCHEMES.items() if config.algorithm in ("ddpg", "ac2") and config.straight_rule)
+TUNABLE = tuple(name for name, config in SCHEMES.items()
+                if config.algorithm in ("ddpg", "ac2") and config.straight_rule)
 
 
 def suggest_config(trial, base: AgentConfig) -> AgentConfig:
@@ -41,7 +42,6 @@ def suggest_config(trial, base: AgentConfig) -> AgentConfig:
     Augmentation is held off: its Λ(ω) copies multiply an update's cost by up to M! (24 at M = 4), which this
     study's budget cannot pay for every trial; ``deeplsc-w`` and ``deeplsc`` differ by it in the paper.
     """
-    chi = trial.suggest_float("chi", 1e-4, 5e-2, log=True)
     options: dict[str, Any] = {
         "action_space": trial.suggest_categorical("action_space", ["direct", "span"]),
         "sensing_attribution": trial.suggest_categorical("sensing_attribution", ["episode", "slot"]),
@@ -53,6 +53,7 @@ def suggest_config(trial, base: AgentConfig) -> AgentConfig:
         "augment": False,
     }
     if base.algorithm == "ddpg":
+        chi = trial.suggest_float("chi", 1e-4, 5e-2, log=True)
         options.update(
             # γ < 1 trades the heading's long-run value for an easier, nearly per-slot critic (beams are bandits).
             gamma=trial.suggest_categorical("gamma", [0.0, 0.5, 0.9, 0.99, 1.0]),

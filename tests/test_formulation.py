@@ -14,7 +14,7 @@ from lscbench.agents import Agent, AgentConfig
 from lscbench.agents.augment import action_index, draw_permutations, state_feature_index
 from lscbench.agents.replay import augmented
 from lscbench.encoding import Formulation, span_action_dim, span_basis, span_to_direct, state_scale
-from lscbench.env import BatchEnv, LSCEnv, RecordEpisodes, SlotSensingPenalty, SpanBeams, TimeFeature
+from lscbench.env import BatchEnv, LSCEnv, RecordEpisodes, TimeFeature, with_options
 from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.constraints import collided_moves
 from lscbench.model.reward import RewardConfig
@@ -83,16 +83,6 @@ FORMULATIONS = [
 ]
 
 
-def wrapped(env, formulation: Formulation, attribution: str):
-    if attribution == "slot":
-        env = SlotSensingPenalty(env)
-    if formulation.time_feature:
-        env = TimeFeature(env)
-    if formulation.action_space == "span":
-        env = SpanBeams(env)
-    return env
-
-
 @pytest.mark.parametrize("formulation, attribution", FORMULATIONS)
 def test_wrappers_agree_with_batch_env_options_step_for_step(formulation, attribution):
     s = Scenario.preset("default").replace(d_min=40.0)
@@ -104,7 +94,7 @@ def test_wrappers_agree_with_batch_env_options_step_for_step(formulation, attrib
     actions = rng.uniform(-1, 1, (s.n_slots, 2, formulation.action_dim(s)))
     steps = [batch.step(actions[t]) for t in range(s.n_slots)]
     for row in range(2):
-        env = wrapped(LSCEnv(s), formulation, attribution)
+        env = with_options(LSCEnv(s), formulation, attribution)
         obs, _ = env.reset(options={"episode": (eps, row)})
         np.testing.assert_array_equal(obs, obs_b[row])
         for t in range(s.n_slots):
@@ -121,7 +111,7 @@ def test_wrapped_envs_pass_the_gymnasium_checker(formulation, attribution):
         warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value.*")
         warnings.filterwarnings("ignore", message=".*alternative render modes.*")
         warnings.filterwarnings("ignore", message=".*different from the unwrapped version.*")  # on purpose
-        check_env(wrapped(LSCEnv("default"), formulation, attribution), skip_render_check=True)
+        check_env(with_options(LSCEnv("default"), formulation, attribution), skip_render_check=True)
 
 
 def test_time_feature_is_refused_twice():

@@ -26,7 +26,8 @@ def small() -> Scenario:
 def test_without_the_extra_a_learner_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
     real = importlib.util.find_spec
     hidden = ("stable_baselines3", "sb3_contrib")
-    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name.startswith(hidden) else real(name, *a))
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name.startswith(hidden) else real(name, *a))
     out = tmp_path / "x"
     assert compare.main(["--methods", "random,sb3-ppo", "--out", str(out)]) == 2
     err = capsys.readouterr().err

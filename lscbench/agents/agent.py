@@ -22,7 +22,7 @@ from lscbench.agents.networks import Actor, Critic, ValueNet, initialise
 from lscbench.agents.replay import EpisodeReplay, SequenceBatch, TransitionReplay, augmented
 from lscbench.agents.rollout import Beamformer
 from lscbench.agents.updates import AC2Nets, DDPGNets, DDPGSettings, TensorBatch, ac2_update, ddpg_update
-from lscbench.encoding import encode_applied_action, state_scale, stored_action
+from lscbench.encoding import state_scale
 from lscbench.env import BatchEnv
 from lscbench.episodes import Episodes
 from lscbench.files import atomic_write, write_json
@@ -133,10 +133,7 @@ class Agent:
             straight.append(info["straight"])
         straight.append(np.zeros_like(straight[-1]))
         draws_arr = np.stack(draws, axis=1)
-        if self.formulation.action_space == "direct":  # W/√P_max, as methods.md §4 states the stored action
-            actions = encode_applied_action(env.W, env.headings, s).astype(np.float32)
-        else:
-            actions = stored_action(draws_arr, env.headings, self.n_beam).astype(np.float32)
+        actions = self.formulation.stored_action(draws_arr, env.W, env.headings, s).astype(np.float32)
         straight_arr = np.stack(straight, axis=1)
         straight_heading = np.zeros(straight_arr.shape, dtype=np.float32)
         straight_heading[:, :-1] = np.where(straight_arr[:, :-1], actions[..., self.n_beam:], 0.0)

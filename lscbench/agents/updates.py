@@ -55,7 +55,8 @@ def policy_q(critic: Critic, states: torch.Tensor, actions: torch.Tensor, stored
 
 def td_targets(nets: DDPGNets, batch: TensorBatch, n_beam: int, settings: DDPGSettings,
                episodic: bool) -> torch.Tensor:
-    """z_ℓ = c·r_ℓ + γ Q′(S_{ℓ+1}, π′(S_{ℓ+1})) and z = c·r on an episode's last slot, c the reward scale: (B, L).
+    """z_ℓ = c·r_ℓ + γ Q′(S_{ℓ+1}, π′(S_{ℓ+1})), and z = c·r on an episode's last slot (c the reward scale):
+    (B, L).
 
     ``episodic``: the sequences are whole episodes, and the target networks run over the same episode so that
     their output at slot ℓ+1 has seen the episode from its start (the actor's hidden state at acting time
@@ -67,8 +68,8 @@ def td_targets(nets: DDPGNets, batch: TensorBatch, n_beam: int, settings: DDPGSe
         states = batch.states[:, span]
         y = nets.target_actor(states)[0]
         actions = applied_action(y, batch.straight[:, span], batch.straight_heading[:, span], n_beam)
-        stored = batch.actions if episodic else torch.zeros_like(actions)  # CER: nothing played before S_{t+1}
-        q_next = policy_q(nets.target_critic, states, actions, stored, settings.critic_history)
+        # CER's sequences are one slot long, so their (empty) history before S_{t+1} reads none of batch.actions.
+        q_next = policy_q(nets.target_critic, states, actions, batch.actions, settings.critic_history)
         if episodic:
             q_next = torch.cat([q_next[:, 1:], torch.zeros_like(q_next[:, :1])], dim=1)
         return settings.reward_scale * batch.rewards + settings.gamma * (~batch.last) * q_next

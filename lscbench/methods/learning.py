@@ -155,6 +155,10 @@ class TunedDeepLSC(LearningMethod):
 
     name = "deeplsc-tuned"
 
+    def __init__(self) -> None:
+        super().__init__()
+        self.provenance: dict = {}
+
     def training_records(self, training_episodes: int) -> int:
         return training_episodes  # the study tunes DDPG or AC2: one record per train episode
 

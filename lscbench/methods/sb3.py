@@ -21,11 +21,10 @@ from typing import Any
 import numpy as np
 
 from lscbench.encoding import Formulation, state_scale
-from lscbench.env import LSCEnv, RecordEpisodes, SlotSensingPenalty, SpanBeams, TimeFeature
+from lscbench.env import LSCEnv, RecordEpisodes, with_options
 from lscbench.episodes import make_episodes
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
 from lscbench.methods.registry import register
-from lscbench.model.reward import RewardConfig
 from lscbench.model.scenario import ConfigError, Scenario
 
 EXTRA = "rl"
@@ -57,15 +56,18 @@ SETTINGS: dict[str, Learner] = {
                             {"n_steps": 1024, "batch_size": 128, "n_epochs": 10, "learning_rate": 3e-4,
                              "gae_lambda": 0.95, "gamma": 0.99, "ent_coef": 0.0}),
 }
-SHAPED = Formulation(time_feature=True, action_space="span")
+SHAPED = Formulation(time_feature=True, action_space="span")  # with the per-slot sensing charge
+
+
+def largest_divisor(n: int, most: int) -> int:
+    """The largest k ≤ max(most, 1) that divides n."""
+    return max(k for k in range(1, max(most, 1) + 1) if n % k == 0)
 
 
 def rollout_slots(training_episodes: int, n_slots: int, most: int = 1024) -> int:
     """PPO's rollout length: whole episodes, as many as fit in ``most`` slots while dividing the budget, so that
     learning stops exactly at the budget (a rollout is always collected in full)."""
-    per_rollout = max(k for k in range(1, training_episodes + 1)
-                      if training_episodes % k == 0 and (k * n_slots <= most or k == 1))
-    return per_rollout * n_slots
+    return largest_divisor(training_episodes, most // n_slots) * n_slots
 
 
 def extra_installed(module: str) -> bool:
@@ -94,9 +96,8 @@ class SB3Method(CausalMethod):
     def make_env(self, scenario: Scenario, episodes, on_episode):
         """The training env: ``LSCEnv`` over ``episodes`` in order, wrapped as the formulation says, recording
         every finished episode with the harness's record function and the return the learner was paid."""
-        env = LSCEnv(scenario, episodes=episodes, reward=RewardConfig())
-        if self.shaped:
-            env = SpanBeams(TimeFeature(SlotSensingPenalty(env)))
+        env = with_options(LSCEnv(scenario, episodes=episodes), self.formulation,
+                           "slot" if self.shaped else "episode")
         return RecordEpisodes(env, on_episode)
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
@@ -114,7 +115,7 @@ class SB3Method(CausalMethod):
         if "n_steps" in kwargs:
             kwargs["n_steps"] = rollout_slots(context.training_episodes, scenario.n_slots, kwargs["n_steps"])
             # the largest mini-batch up to the configured one that divides the rollout (no truncated batch)
-            kwargs["batch_size"] = max(k for k in range(1, kwargs["batch_size"] + 1) if kwargs["n_steps"] % k == 0)
+            kwargs["batch_size"] = largest_divisor(kwargs["n_steps"], kwargs["batch_size"])
         if self.learner.action_noise is not None:
             from stable_baselines3.common.noise import NormalActionNoise
 
