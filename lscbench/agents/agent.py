@@ -304,15 +304,15 @@ def train_agent(scenario: Scenario, config: AgentConfig, episodes: Episodes, see
     """Train a fresh agent on ``episodes`` (train split); returns it and its training records: one per episode,
     or for APG one per gradient step, whose beams come from ``beams`` when the config's are the engine's.
 
-    DDPG and AC2 call ``on_checkpoint(agent, finished episodes)`` after every ``checkpoint_every`` episodes
-    (never when 0), e.g. to score the policy on the val split while it trains.
+    ``on_checkpoint(agent, finished records)`` is called after every ``checkpoint_every`` records (never when 0):
+    train episodes for DDPG and AC2, gradient steps for APG; e.g. to score the policy on the val split.
     """
     agent = Agent(scenario, config, seed, device)
     if config.algorithm == "apg":
         if (beams is None) != (config.beams == "actor"):
             raise ValueError(f"train_agent: beams={config.beams!r} needs a beamformer exactly when not 'actor'")
         records = train_apg(agent.actor, agent.actor_optimiser, agent.rng, config, scenario, episodes, beams,
-                            on_episode)
+                            on_episode, checkpoint_every, lambda steps: on_checkpoint(agent, steps))
         agent.finished_episodes = config.gradient_steps * config.batch_episodes
         agent.finished_slots = agent.finished_episodes * scenario.n_slots
         return agent, records

@@ -53,9 +53,11 @@ def batch_record(scenario: Scenario, r: Rollout, episodes: Episodes) -> dict[str
 
 def train_apg(actor: torch.nn.Module, optimiser: torch.optim.Optimizer, rng: np.random.Generator,
               config: AgentConfig, scenario: Scenario, episodes: Episodes, beams: Beamformer | None,
-              on_record: Callable[[dict[str, Any]], None]) -> list[dict[str, Any]]:
+              on_record: Callable[[dict[str, Any]], None], checkpoint_every: int = 0,
+              on_checkpoint: Callable[[int], None] = lambda steps: None) -> list[dict[str, Any]]:
     """Run ``config.gradient_steps`` steps of ``optimiser`` on ``actor``, each on ``config.batch_episodes``
-    episodes drawn from ``episodes`` with ``rng``; returns one record per step (``episode`` = the step)."""
+    episodes drawn from ``episodes`` with ``rng``; returns one record per step (``episode`` = the step).
+    ``on_checkpoint(finished steps)`` is called after every ``checkpoint_every`` steps (never when 0)."""
     c, s = config, scenario
     reward, design = c.reward(), c.design(scenario)
     records = []
@@ -71,4 +73,6 @@ def train_apg(actor: torch.nn.Module, optimiser: torch.optim.Optimizer, rng: np.
         record.update(episode=step, episode_return=float(torch.mean(returns.detach())), batch_episodes=c.batch_episodes)
         records.append(record)
         on_record(record)
+        if checkpoint_every and (step + 1) % checkpoint_every == 0:
+            on_checkpoint(step + 1)
     return records

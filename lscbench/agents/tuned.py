@@ -3,7 +3,9 @@ scenario, written by ``python -m lscbench.tune --write`` and read by ``deeplsc-t
 
 A file holds ``[provenance]`` (scheme, scenario and its hash, study budget, val score, seed, commit) and
 ``[agent]``, every ``AgentConfig`` field, so that a later change of a default does not change a tuned scheme.
-A scenario's file is the one whose provenance names its content hash.
+A scenario's file is the one whose provenance names its content hash, as ``scenario_hash`` (tuned on it) or in
+``transfer_to`` (the configuration tuned on ``scenario_hash`` reused untuned, e.g. on the grid's other M and T,
+where a study per point would cost more than the grid itself).
 """
 
 from __future__ import annotations
@@ -32,8 +34,11 @@ def load_tuned(scenario: Scenario, directory: Path = TUNED_DIR) -> tuple[AgentCo
     wanted = scenario.content_hash()
     for path in sorted(Path(directory).glob("*.toml")):
         data = tomllib.loads(path.read_text())
-        if data.get("provenance", {}).get("scenario_hash") == wanted:
-            return AgentConfig.from_dict(data["agent"]), data["provenance"]
+        provenance = data.get("provenance", {})
+        if provenance.get("scenario_hash") == wanted:
+            return AgentConfig.from_dict(data["agent"]), provenance
+        if wanted in provenance.get("transfer_to", []):
+            return AgentConfig.from_dict(data["agent"]), dict(provenance, transferred_to=wanted)
     raise ConfigError(f"deeplsc-tuned: no tuned configuration for scenario {wanted} in {directory}; create "
                       f"{directory}/<scenario>.toml with: {TUNE_HINT.format(scenario='<scenario> [--set ...]')}")
 

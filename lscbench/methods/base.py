@@ -73,6 +73,11 @@ class FitContext:
     on_training_episode: Callable[[dict[str, Any]], None] = lambda record: None
     """Called with each training episode's record as soon as it exists (progress reporting)."""
 
+    @property
+    def base_seed(self) -> int:
+        """The comparison's base seed (the eval episodes'), shared by all runs."""
+        return self.seed - self.run
+
 
 class EpisodePolicy(Protocol):
     """A causal method's decision maker for one episode; it may keep state across the episode's slots."""

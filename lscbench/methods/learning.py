@@ -6,6 +6,7 @@ evaluation is the noise-free actor, its hidden state carried over the episode.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -23,6 +24,11 @@ from solvers.engine import solve_slots
 
 if TYPE_CHECKING:
     from lscbench.agents import Agent, GreedyPolicy
+
+VAL_CHECKPOINTS = 20
+"""Val scorings per training run, evenly spaced over its records (train episodes, or APG gradient steps)."""
+VAL_EPISODES = 16
+"""Val-split episodes of each scoring, the same for every run (base seed, not training seed)."""
 
 
 class LearningMethod(CausalMethod):
@@ -54,10 +60,14 @@ class LearningMethod(CausalMethod):
         beams of APG's training rollouts when the config's come from the engine."""
         from lscbench.agents import train_agent  # torch loads here, not when the methods are listed
 
+        config = self.agent_config(scenario)
         episodes = make_episodes(scenario, context.training_episodes, seed=context.seed, split="train")
-        self.agent, records = train_agent(scenario, self.agent_config(scenario), episodes, context.seed, context.device,
-                                          context.on_training_episode, beams)
-        return records
+        every = max(1, self.training_records(context.training_episodes) // VAL_CHECKPOINTS)
+        # apg-hybrid's actor beams are not the ones it plays: a val score of them would describe another policy.
+        curve = ValCurve(scenario, context.base_seed, every if config.beams == "actor" else 0)
+        self.agent, records = train_agent(scenario, config, episodes, context.seed, context.device,
+                                          context.on_training_episode, beams, curve.every, curve)
+        return curve.annotate(records)
 
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> "LearnedPolicy":
         if self.agent is None:
@@ -68,6 +78,39 @@ class LearningMethod(CausalMethod):
         if self.agent is None:
             raise RuntimeError(f"{self.name}: save before fit")
         self.agent.save(directory, self.name)
+
+
+class ValCurve:
+    """The sample-efficiency curve of one training run (harness §6): the noise-free policy scored on
+    ``VAL_EPISODES`` val episodes after every ``every`` training records, with the training wall time spent so
+    far, the scoring itself left out.
+
+    The val split is only watched here, never used to choose anything, so system-model §8's rule that it serves
+    tuning alone (against which the eval split stays untouched) holds in spirit; harness §6 asks for this use.
+    """
+
+    def __init__(self, scenario: Scenario, base_seed: int, every: int) -> None:
+        self.every = every
+        self.val = make_episodes(scenario, VAL_EPISODES, seed=base_seed, split="val") if every else None
+        self.started, self.scoring_s = time.perf_counter(), 0.0
+        self.points: dict[int, dict[str, float]] = {}
+
+    def __call__(self, agent: "Agent", finished: int) -> None:
+        tic = time.perf_counter()
+        records = agent.evaluate(self.val)
+        apg = agent.config.algorithm == "apg"  # a record is a gradient step on batch_episodes model rollouts
+        self.points[finished] = {
+            "val_after_episodes": finished * (agent.config.batch_episodes if apg else 1),
+            "val_sum_rate": float(np.mean([r["sum_rate"] for r in records])),
+            "val_sensing_ok": float(np.mean([r["sensing_ok"] for r in records])),
+            "val_feasible": float(np.mean([r["feasible"] for r in records])),
+            "train_wall_s": tic - self.started - self.scoring_s,
+        }
+        self.scoring_s += time.perf_counter() - tic
+
+    def annotate(self, records: list[dict]) -> list[dict]:
+        """``records`` with the val columns on the record after which each checkpoint was scored."""
+        return [dict(record, **self.points.get(row + 1, {})) for row, record in enumerate(records)]
 
 
 class LearnedPolicy:
