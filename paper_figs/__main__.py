@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from lscbench import compare
 from lscbench.files import write_text
-from lscbench.harness.results import write_csv
+from lscbench.harness.results import UNITS, write_csv
 from lscbench.harness.stats import Bootstrap, to_markdown
 from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.profiles import PROFILES, get_profile
@@ -21,8 +21,10 @@ FIELD_LABELS = {"n_uavs": "number of UAVs M", "n_slots": "time slots per flight 
 FIGURE_NAMES = {"n_uavs": ("fig5_sum_rate_vs_n_uavs", "table3_constraints_vs_n_uavs", "Table III"),
                 "n_slots": ("fig6_sum_rate_vs_n_slots", "table4_constraints_vs_n_slots", "Table IV")}
 PAPER_TABLES = {"n_uavs": claims.PAPER_TABLE_III, "n_slots": claims.PAPER_TABLE_IV}
+BEYOND_PAPER = ("sample_efficiency", "performance_profiles", "rate_vs_decision_time", "gap_decomposition")
+"""The figures harness §6 adds to the paper's, each with its table."""
 OUTPUTS = ("fig3_learning_curves", "fig4_trajectories", "convergence", "table2_sensing_snr", "summary_base_scenario",
-           *(name for names in FIGURE_NAMES.values() for name in names[:2]), "claims")
+           *(name for names in FIGURE_NAMES.values() for name in names[:2]), *BEYOND_PAPER, "claims")
 SUFFIXES = (".png", ".pdf", ".csv", ".md")
 
 
@@ -33,8 +35,8 @@ def build_parser() -> compare.OneLineParser:
                         help="a compare --out folder (repeatable; default: the --run folders under --root)")
     parser.add_argument("--profile", default="quick", help=f"training budget: {', '.join(PROFILES)}")
     parser.add_argument("--run", action="store_true", help="first run or resume the comparisons the figures need")
-    parser.add_argument("--root", default=None, help="where --run keeps its comparisons "
-                                                     "(default: results/paper-figs/<profile>)")
+    parser.add_argument("--root", default=None, help="where the comparisons are kept and --run resumes them "
+                                                     "(default: benchmarks/results/<profile>)")
     parser.add_argument("--out", default=None, help="output folder (default: paper_figs/out/<profile>)")
     parser.add_argument("--scenario", default="default", help="the base scenario: a preset or a .toml file")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
@@ -56,14 +58,14 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"--uav: must be in 0 … {base.n_uavs - 1} (the base scenario's UAVs), got {args.uav}")
         if args.episode < 0:
             raise ConfigError(f"--episode: must be >= 0, got {args.episode}")
-        root = Path(args.root or Path("results") / "paper-figs" / args.profile)
+        root = Path(args.root or Path("benchmarks") / "results" / args.profile)  # harness §6: the published units
         status = run_comparisons(args, root) if args.run else 0
         directories = [Path(d) for d in args.results] or [
-            root / c.name for c in data.PLAN if (root / c.name / "episodes.parquet").is_file()]
+            root / c.name for c in data.PLAN if (root / c.name / UNITS).is_dir()]
         if not directories:
             raise ConfigError(f"--results: no results under {root}; run with --run, or name folders with --results")
-        results = data.load_results(directories)
-        runs = runs_text(directories, args.profile)
+        results = data.load_results(directories, data.plan_scenarios(base))
+        runs = runs_text(results, args.profile)
         recorded = data.select(results.slots, base)["episode"]
         if len(recorded) and args.episode not in set(recorded):
             raise ConfigError(f"--episode: the results hold eval episodes {recorded.min()} … {recorded.max()} "
@@ -100,22 +102,20 @@ def run_comparisons(args, root: Path) -> int:
     return status
 
 
-def runs_text(directories: list[Path], profile_name: str) -> str:
-    """'profile P, runs R' from the folders' meta.json, for the claims table.
+def runs_text(results: data.Results, profile_name: str) -> str:
+    """'profile P, R runs' (R: the most runs of any learner), for the claims table.
 
-    Rows are told apart by scenario, method, run and episode, not by training budget, so folders made with
+    Rows are told apart by scenario, method, run and episode, not by training budget, so units made with
     another profile than ``profile_name`` would mix silently; they are refused.
     """
-    profiles = set()
-    for directory in directories:
-        meta = Path(directory) / "meta.json"
-        if meta.is_file():
-            profile = json.loads(meta.read_text())["profile"]
-            if profile["name"] != profile_name:
-                raise ConfigError(f"--profile: {directory} was made with profile {profile['name']}, "
-                                  f"not {profile_name}")
-            profiles.add(f"profile {profile['name']}, runs {profile['runs']}")
-    return "; ".join(sorted(profiles)) or "profile unknown"
+    other = sorted(results.profiles - {profile_name})
+    if other:
+        raise ConfigError(f"--profile: the results hold units made with profile {', '.join(other)}, "
+                          f"not {profile_name}")
+    learned = results.episodes[results.episodes["method"].isin(set(results.curves["method"]))] \
+        if len(results.curves) else results.episodes.iloc[:0]
+    runs = int(learned.groupby("method")["run"].nunique().max()) if len(learned) else 0
+    return f"profile {profile_name}, {runs} runs" if runs else f"profile {profile_name}"
 
 
 def write_table(frame: pd.DataFrame, stem: Path, markdown: str | None = None) -> list[Path]:
@@ -155,7 +155,8 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
             written += trajectory_figure(slots, base, args, out)
         else:
             skipped.append(f"Fig. 4: no recorded positions of run 0 on eval episode {args.episode}")
-        written += write_table(tables.versus_table(episodes, slots, None, boot), out / "summary_base_scenario")
+        written += write_table(tables.versus_table(episodes, slots, None, boot, results.train_s),
+                               out / "summary_base_scenario")
         found += claims.relative_claims(episodes, runs, boot)
     for field in ("n_uavs", "n_slots"):
         figure_name, table_name, paper_name = FIGURE_NAMES[field]
@@ -173,9 +174,47 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
         found += claims.monotone_claims(rows, field, runs)
         if field == "n_slots":
             found += claims.every_point_claim(rows, runs)
+    written += beyond_paper(results, base, out, bound if len(episodes) else float("nan"), skipped)
     table = claims.claims_table(found)
     written += write_table(table, out / "claims")
     return written, skipped
+
+
+def beyond_paper(results: data.Results, base: Scenario, out: Path, bound: float, skipped: list[str]) -> list[Path]:
+    """harness §6's four figures beyond the paper, each with its table: sample efficiency and rate against
+    decision time on the base scenario, performance profiles and the gap decomposition over the grid."""
+    written = []
+    episodes = data.select(results.episodes, base)
+    curves = data.select(results.curves, base) if len(results.curves) else results.curves
+    efficiency = tables.sample_efficiency_table(curves)
+    if len(efficiency):
+        figure = figures.sample_efficiency(efficiency, figures.reference_levels(episodes, bound))
+        written += figures.save(figure, out / "sample_efficiency") + write_table(efficiency, out / "sample_efficiency")
+    else:
+        skipped.append("sample_efficiency: no val checkpoints in the base scenario's training curves")
+    if len(episodes):
+        decision = tables.decision_table(episodes, results.train_s)
+        written += figures.save(figures.rate_against_decision_time(decision), out / "rate_vs_decision_time")
+        written += write_table(decision, out / "rate_vs_decision_time")
+    else:
+        skipped.append("rate_vs_decision_time: no results for the base scenario")
+    grid = pd.concat([data.select(results.episodes, base, vary=field) for field in FIELD_LABELS]).drop_duplicates(
+        data.KEYS["episodes"])
+    scores = tables.normalised_scores(grid)
+    if len(scores):
+        profile = tables.performance_profile(scores, np.linspace(0.0, 1.0, 201))
+        counts = scores.groupby("method")["scenario_hash"].nunique().to_dict()
+        written += figures.save(figures.performance_profiles(profile, counts), out / "performance_profiles")
+        written += write_table(tables.performance_profile_table(scores), out / "performance_profiles")
+    else:
+        skipped.append("performance_profiles: no scenario of the grid holds both random and sca")
+    gaps = tables.gap_table(grid, results.curves)
+    if len(gaps):
+        written += figures.save(figures.gap_decomposition(gaps), out / "gap_decomposition")
+        written += write_table(gaps, out / "gap_decomposition")
+    else:
+        skipped.append("gap_decomposition: no scenario of the grid holds sca, sca-straight and a learner")
+    return written
 
 
 def trajectory_figure(slots: pd.DataFrame, base: Scenario, args, out: Path) -> list[Path]:

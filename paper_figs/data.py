@@ -2,8 +2,8 @@
 
 Every row of a results directory carries its scenario's fields as columns (``Scenario.columns``), so a figure
 selects its rows by scenario: Fig. 3, Table II and Fig. 4 use the base scenario; Fig. 5 / Table III the rows
-that differ from it in ``n_uavs`` only; Fig. 6 / Table IV those that differ in ``n_slots`` only. The T = 40 point
-of Fig. 6 is therefore the M = 4 point of Fig. 5, computed once.
+that differ from it in ``n_uavs`` only; Fig. 6 / Table IV those that differ in ``n_slots`` only. The base
+scenario, the M = 4 point of Fig. 5 and the T = 40 point of Fig. 6, is computed once.
 """
 
 from __future__ import annotations
@@ -15,51 +15,69 @@ from pathlib import Path
 import pandas as pd
 
 from lscbench.episodes import Episodes, make_episodes
-from lscbench.harness.results import TABLES
+from lscbench.harness.results import TABLES, UNITS
 from lscbench.model.scenario import ConfigError, Scenario, parse_assignment
 
 LEARNERS = ("deeplsc", "deeplsc-cne", "deeplsc-cer", "deeplsc-w", "ac2")
 """The paper's five schemes, in its order."""
+BEYOND = ("apg", "apg-hybrid", "deeplsc-tuned")
+"""The learners of methods.md §9 that the whole grid runs."""
+SB3 = tuple(f"sb3-{a}{s}" for a in ("td3", "sac", "ppo", "recurrentppo") for s in ("", "-shaped"))
+"""The SB3 reference learners, run on the base scenario only."""
 MODEL_BASED = ("sca-straight", "sca")
 ORACLE = "sca"
+RANDOM = "random"
+HYBRID = "apg-hybrid"
+"""Learned headings with the engine's beams: a learner, but not one whose beams were learned."""
+MODEL_GRADIENT = ("apg", HYBRID)
+"""Learners trained through the model's own gradients rather than from sampled rewards alone."""
 # sca first: it is the longest unit, so starting it first keeps the pool's workers busy to the end.
-RUN_ORDER = ("sca", "sca-straight", *LEARNERS)
+RUN_ORDER = ("sca", "sca-straight", RANDOM, *LEARNERS, *BEYOND)
 
 
 @dataclass(frozen=True)
 class Comparison:
-    """One ``lscbench.compare`` run the figures need: its results folder name and its sweep."""
+    """One ``lscbench.compare`` run the figures need: its results folder name, its sweep (none for the base
+    scenario) and its methods."""
 
     name: str
-    field: str
+    field: str | None
     values: tuple[int, ...]
+    methods: tuple[str, ...] = RUN_ORDER
 
     def arguments(self, out: Path, profile: str, scenario: str, overrides: list[str], jobs: int) -> list[str]:
         """The command line (after ``python -m lscbench.compare``) that makes or resumes this comparison."""
         # The sweep sets its own field; a base-scenario override of that field would be given twice.
         sets = [item for text in overrides if parse_assignment(text)[0] != self.field for item in ("--set", text)]
-        sweep = f"{self.field}={','.join(str(v) for v in self.values)}"
-        return ["--methods", ",".join(RUN_ORDER), "--profile", profile, "--scenario", scenario, *sets,
-                "--sweep", sweep, "--jobs", str(jobs), "--out", str(out / self.name), "--resume"]
+        sweep = ["--sweep", f"{self.field}={','.join(str(v) for v in self.values)}"] if self.field else []
+        return ["--methods", ",".join(self.methods), "--profile", profile, "--scenario", scenario, *sets, *sweep,
+                "--jobs", str(jobs), "--out", str(out / self.name), "--resume"]
 
 
-# The paper's grids (§V-C, §V-D). T = 40 is left out of the second: it is the M = 4 point of the first.
+# The paper's grids (§V-C, §V-D) around the base scenario, which is computed once, in its own folder, with the
+# SB3 references beside the grid's methods; figures find each point by its scenario columns, not its folder.
 PLAN = (
-    Comparison("vs-n_uavs", "n_uavs", (2, 3, 4, 5)),
+    Comparison("default", None, (), RUN_ORDER + SB3),
+    Comparison("vs-n_uavs", "n_uavs", (2, 3, 5)),
     Comparison("vs-n_slots", "n_slots", (50, 60, 70)),
 )
 
 
 @dataclass(frozen=True)
 class Results:
-    """The rows of one or more results directories, each (scenario, method, run, episode[, slot]) once.
+    """The rows of the finished units of one or more results directories, each (scenario, method, run, episode
+    [, slot]) once.
 
     episodes, slots, curves: the tables of harness §1, with the scenario columns on every row.
+    train_s: training seconds per (scenario_hash, method), summed over runs.
+    profiles: the names of the profiles the units were made with.
     """
 
     episodes: pd.DataFrame
     slots: pd.DataFrame
     curves: pd.DataFrame
+    train_s: dict[tuple[str, str], float]
+    profiles: set[str]
 
 
 KEYS = {
@@ -69,23 +87,46 @@ KEYS = {
 }
 
 
-def load_results(directories: list[Path]) -> Results:
-    """Concatenate the tables of ``directories`` (each a ``compare --out`` folder), dropping repeated rows.
+def plan_scenarios(base: Scenario) -> dict[str, Scenario]:
+    """The scenarios of ``PLAN`` around ``base``, by content hash."""
+    scenarios = [base] + [base.with_overrides([f"{c.field}={v}"]) for c in PLAN if c.field for v in c.values]
+    return {s.content_hash(): s for s in scenarios}
 
-    A folder without ``episodes.parquet`` (a comparison still running, or never run) is an error naming it; a
-    comparison without learning methods has no ``curves.parquet``, which reads as no rows.
+
+def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Results:
+    """The finished units (``units/*/unit.json``, harness §3) of ``directories``, each a ``compare --out``
+    folder, read straight from the unit folders, so that committed units are results without an assembly step.
+
+    A unit's rows get the columns of its scenario, found by hash in ``scenarios`` or in the folder's meta.json;
+    a unit of another scenario is left out. A unit stored in two folders counts once. A folder without finished
+    units is an error naming it.
     """
     frames: dict[str, list[pd.DataFrame]] = {name: [] for name in TABLES}
-    for directory in directories:
-        if not (Path(directory) / "episodes.parquet").is_file():
-            raise ConfigError(f"--results: {directory} has no episodes.parquet; is it a finished comparison?")
-        for name in TABLES:
-            path = Path(directory) / f"{name}.parquet"
-            if path.is_file():
-                frames[name].append(pd.read_parquet(path))
+    train_s: dict[tuple[str, str], float] = {}
+    profiles, seen = set(), set()
+    for directory in map(Path, directories):
+        records = sorted((directory / UNITS).glob("*/unit.json"))
+        if not records:
+            raise ConfigError(f"--results: {directory} holds no finished units ({UNITS}/*/unit.json)")
+        known = dict(scenarios)
+        if (directory / "meta.json").is_file():
+            known.update(recorded_scenarios(directory))
+        for path in records:
+            record = json.loads(path.read_text())
+            scenario_hash, method = record["unit"]["scenario_hash"], record["unit"]["method"]
+            if scenario_hash not in known or path.parent.name in seen:
+                continue
+            seen.add(path.parent.name)
+            profiles.add(record["unit"]["profile"]["name"])
+            train_s[(scenario_hash, method)] = train_s.get((scenario_hash, method), 0.0) + record["train_s"]
+            columns = dict(known[scenario_hash].columns(), scenario_hash=scenario_hash)
+            for name in TABLES:
+                frame = pd.read_parquet(path.parent / f"{name}.parquet")
+                if len(frame):
+                    frames[name].append(frame.assign(**columns))
     tables = {name: pd.concat(parts, ignore_index=True).drop_duplicates(KEYS[name], ignore_index=True)
               if parts else pd.DataFrame(columns=KEYS[name]) for name, parts in frames.items()}
-    return Results(**tables)
+    return Results(**tables, train_s=train_s, profiles=profiles)
 
 
 def select(frame: pd.DataFrame, base: Scenario, vary: str | None = None) -> pd.DataFrame:
@@ -99,7 +140,7 @@ def select(frame: pd.DataFrame, base: Scenario, vary: str | None = None) -> pd.D
 
 def methods_present(frame: pd.DataFrame) -> list[str]:
     """The methods in ``frame``: the paper's schemes and the model-based ones in a fixed order, then any other."""
-    known = [*LEARNERS, *MODEL_BASED]
+    known = [*LEARNERS, *BEYOND, *SB3, *MODEL_BASED, RANDOM]
     found = list(dict.fromkeys(frame["method"]))
     return [m for m in known if m in found] + [m for m in found if m not in known]
 

@@ -16,17 +16,23 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from lscbench.files import atomic_write  # noqa: E402
-from paper_figs.data import ORACLE, methods_present  # noqa: E402
+from paper_figs.data import HYBRID, ORACLE, methods_present  # noqa: E402
 from paper_figs.tables import moving_average  # noqa: E402
 
 LABELS = {"deeplsc": "DeepLSC", "deeplsc-cne": "DeepLSC-CNE", "deeplsc-cer": "DeepLSC-CER",
-          "deeplsc-w": "DeepLSC-w", "ac2": "AC2", "sca-straight": "SCA, straight flight", "sca": "SCA oracle"}
+          "deeplsc-w": "DeepLSC-w", "ac2": "AC2", "sca-straight": "SCA, straight flight", "sca": "SCA oracle",
+          "apg": "APG", "apg-hybrid": "APG-hybrid", "deeplsc-tuned": "DeepLSC-tuned", "random": "random"}
 # Colour-blind-safe colours (Okabe–Ito), each with its own marker and dash so that greyscale prints separate them.
 STYLES = {
     "deeplsc": ("#0072B2", "o", "-"), "deeplsc-cne": ("#E69F00", "s", "--"), "deeplsc-cer": ("#009E73", "^", "-."),
     "deeplsc-w": ("#CC79A7", "v", (0, (1, 1))), "ac2": ("#D55E00", "D", (0, (5, 1, 1, 1))),
     "sca-straight": ("#56B4E9", "P", (0, (3, 1, 1, 1, 1, 1))), "sca": ("#000000", "X", "-"),
+    "apg": ("#F0E442", "h", (0, (4, 2))), "apg-hybrid": ("#882255", "*", (0, (2, 1, 2, 3))),
+    "deeplsc-tuned": ("#332288", "p", (0, (8, 2))), "random": ("0.55", "x", (0, (1, 3))),
 }
+for _algorithm, _color in (("td3", "#44AA99"), ("sac", "#999933"), ("ppo", "#AA4499"), ("recurrentppo", "#117733")):
+    STYLES[f"sb3-{_algorithm}"] = (_color, "1", (0, (3, 3)))
+    STYLES[f"sb3-{_algorithm}-shaped"] = (_color, "4", "-")
 BOUND_STYLE = {"color": "0.45", "linestyle": (0, (6, 2)), "linewidth": 1.6}
 BOUND_LABEL = "DPC bound, oracle's trajectory"
 RATE_LABEL = "sum-rate over the episode [bps/Hz]"
@@ -143,3 +149,100 @@ def versus(table: pd.DataFrame, field: str, xlabel: str) -> plt.Figure:
     axes.legend(fontsize=8, ncol=2, loc="best")
     return figure
 
+
+
+def sample_efficiency(table: pd.DataFrame, reference: dict[str, float]) -> plt.Figure:
+    """The noise-free policy's mean val sum_rate while it trains, against training episodes (APG: model
+    rollouts) and against training wall time; mean over runs, band = range over runs; ``reference`` as in
+    ``learning_curves``.
+
+    table: ``paper_figs.tables.sample_efficiency_table`` rows of one scenario.
+    """
+    figure, axes = plt.subplots(1, 2, figsize=(11.0, 4.4), sharey=True)
+    for method in methods_present(table):
+        rows = table[table["method"] == method].sort_values("checkpoint")
+        kw = style(method)
+        for ax, x in zip(axes, ("episodes", "train_wall_s")):
+            ax.plot(rows[x], rows["val_sum_rate_mean"], markersize=4, linewidth=1.4, **kw)
+            ax.fill_between(rows[x], rows["val_sum_rate_min"], rows["val_sum_rate_max"], color=kw["color"],
+                            alpha=0.15, linewidth=0)
+    for ax in axes:
+        for label, (level, kw) in reference.items():
+            ax.axhline(level, label=label, **kw)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_xlabel("training episodes (APG: model rollouts of train episodes)")
+    axes[1].set_xlabel("training wall time [s]")
+    axes[0].set_ylabel(f"{RATE_LABEL}\n(noise-free policy on the val split; log scale)")
+    axes[1].legend(fontsize=7, ncol=1, loc="center left", bbox_to_anchor=(1.02, 0.5))
+    return figure
+
+
+def performance_profiles(profile: pd.DataFrame, scenarios: dict[str, int]) -> plt.Figure:
+    """Performance profiles: per method, the share of its (scenario, run, episode) normalised scores
+    (sum_rate − random) / (sca − random) at least τ; ``scenarios`` gives each method's scenario count.
+
+    profile: ``paper_figs.tables.performance_profile`` rows.
+    """
+    figure, axes = plt.subplots(figsize=(6.8, 4.4))
+    for method in methods_present(profile):
+        rows = profile[profile["method"] == method]
+        kw = style(method)
+        kw["label"] = f"{kw['label']} ({scenarios[method]} scen.)"
+        axes.plot(rows["tau"], rows["share"], markevery=max(1, len(rows) // 6), markersize=5, linewidth=1.4,
+                  drawstyle="steps-post", **kw)
+    axes.set_xlim(0.0, 1.0)
+    axes.set_ylim(-0.02, 1.02)
+    axes.set_xlabel("τ, normalised score (sum-rate − random) / (sca − random)")
+    axes.set_ylabel("share of (scenario, run, episode) with score ≥ τ")
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
+    return figure
+
+
+def rate_against_decision_time(table: pd.DataFrame) -> plt.Figure:
+    """Mean eval sum_rate against median decide_ms, one point per method (log x and y).
+
+    table: ``paper_figs.tables.decision_table`` rows of one scenario.
+    """
+    figure, axes = plt.subplots(figsize=(6.8, 4.6))
+    for _, row in table.iterrows():
+        kw = style(row["method"])
+        axes.plot([row["decide_ms_median"]], [row["sum_rate_mean"]], linestyle="none", markersize=8,
+                  **{k: v for k, v in kw.items() if k != "linestyle"})
+    axes.set_xscale("log")
+    axes.set_yscale("log")
+    axes.set_xlabel("median decision time per slot [ms] (log scale)")
+    axes.set_ylabel(f"{RATE_LABEL}\n(eval mean; log scale)")
+    axes.grid(alpha=0.3, which="both")
+    axes.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
+    return figure
+
+
+def gap_decomposition(table: pd.DataFrame) -> plt.Figure:
+    """Per scenario and pool of learners, a bar from 0 to the oracle's mean sum_rate cut at the best learner's
+    and at ``sca-straight``'s: the beams term and the trajectory term of the gap (a beams term below zero shows
+    as the learner's bar passing ``sca-straight``'s cut); ``apg-hybrid`` as a marker.
+
+    table: ``paper_figs.tables.gap_table`` rows.
+    """
+    figure, axes = plt.subplots(figsize=(7.4, 0.6 * len(table) + 1.8))
+    labels = [f"M={r.n_uavs}, T={r.n_slots}, {r.pool}:\n{LABELS.get(r.best_learner, r.best_learner)}"
+              for r in table.itertuples()]
+    y = np.arange(len(table))
+    parts = (("best learner", np.zeros(len(table)), table["best_learner_rate"], "#0072B2", None),
+             ("beams: sca-straight − best learner", table["best_learner_rate"], table["beams_gap"], "#56B4E9", "//"),
+             ("trajectories: sca − sca-straight", table["sca_straight"], table["trajectory_gap"], "0.75", ".."))
+    for label, left, width, color, hatch in parts:
+        axes.barh(y, width, left=left, color=color, hatch=hatch, edgecolor="black", linewidth=0.6, label=label)
+    hybrid = table["apg_hybrid"]
+    if hybrid.notna().any():
+        axes.plot(hybrid, y, linestyle="none", markersize=11, markeredgecolor="white",
+                  **{k: v for k, v in style(HYBRID).items() if k != "linestyle"})
+    axes.set_yticks(y, labels, fontsize=8)
+    axes.invert_yaxis()
+    axes.set_xlabel(f"{RATE_LABEL} (eval mean)")
+    axes.grid(alpha=0.3, axis="x")
+    axes.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2)
+    return figure

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from lscbench.harness.stats import Bootstrap, summary_table
-from paper_figs.data import ORACLE, methods_present
+from paper_figs.data import HYBRID, MODEL_GRADIENT, ORACLE, RANDOM, methods_present
 
 MOVING_WINDOW = 200
 """Training episodes in the moving average of Fig. 3 and of the paper's training-time metrics (§V-A)."""
@@ -38,15 +38,20 @@ def oracle_bound(slots: pd.DataFrame) -> pd.Series:
     return per_episode.groupby("scenario_hash").mean()
 
 
-def versus_table(episodes: pd.DataFrame, slots: pd.DataFrame, field: str | None, boot: Bootstrap) -> pd.DataFrame:
+def versus_table(episodes: pd.DataFrame, slots: pd.DataFrame, field: str | None, boot: Bootstrap,
+                 train_s: dict[tuple[str, str], float] | None = None) -> pd.DataFrame:
     """The harness summary (``lscbench.harness.stats.summary_table``) per value of ``field`` and method, with the DPC
     bound on the oracle's trajectory and each method's mean sum_rate as a fraction of the oracle's
-    (``of_oracle``) and of that bound (``of_bound``). ``field`` None: one scenario, no leading column."""
+    (``of_oracle``), of ``sca-straight``'s (``of_sca_straight``) and of that bound (``of_bound``). ``field`` None:
+    one scenario, no leading column. ``train_s`` (per scenario_hash and method, over runs): the training
+    seconds column; without it the column is left out."""
     by = [field] if field else []
     order = {m: i for i, m in enumerate(methods_present(episodes))}
     ordered = episodes.sort_values(by + ["method"], key=lambda s: s.map(order) if s.name == "method" else s,
                                    kind="stable")
-    table = summary_table(ordered, {}, by, boot).drop(columns=["train_s"])
+    table = summary_table(ordered, train_s or {}, by, boot)
+    if train_s is None:
+        table = table.drop(columns=["train_s"])
     hashes = ordered.drop_duplicates(["scenario_hash", "method"])["scenario_hash"].to_numpy()  # summary_table's order
     bound = oracle_bound(slots)
     table["dpc_bound_oracle"] = [bound.get(h, np.nan) for h in hashes]
@@ -54,6 +59,9 @@ def versus_table(episodes: pd.DataFrame, slots: pd.DataFrame, field: str | None,
     oracle_mean = {h: m for h, label, m in zip(hashes, table["method"], table["sum_rate_mean"])
                    if label == oracle_label}
     table["of_oracle"] = [m / oracle_mean.get(h, np.nan) for h, m in zip(hashes, table["sum_rate_mean"])]
+    straight_mean = {h: m for h, label, m in zip(hashes, table["method"], table["sum_rate_mean"])
+                     if label == "sca-straight"}
+    table["of_sca_straight"] = [m / straight_mean.get(h, np.nan) for h, m in zip(hashes, table["sum_rate_mean"])]
     table["of_bound"] = table["sum_rate_mean"] / table["dpc_bound_oracle"]
     return table
 
@@ -128,3 +136,134 @@ def constraint_markdown(table: pd.DataFrame, field: str) -> str:
         lines.append("")
     return "\n".join(lines)
 
+
+
+def sample_efficiency_table(curves: pd.DataFrame) -> pd.DataFrame:
+    """Per learner and val checkpoint (harness §6), over runs: the mean, min and max of the noise-free policy's
+    mean val sum_rate, its mean share of val episodes meeting sensing, and the mean training episodes (APG:
+    model rollouts) and training wall seconds spent before it. Runs without val checkpoints are left out.
+
+    curves: rows of curves.parquet for one scenario.
+    """
+    columns = ["method", "checkpoint", "runs", "episodes", "train_wall_s", "val_sum_rate_mean", "val_sum_rate_min",
+               "val_sum_rate_max", "val_sensing_ok_%"]
+    if "val_sum_rate" not in curves:
+        return pd.DataFrame(columns=columns)
+    scored = curves[curves["val_sum_rate"].notna()].sort_values(["method", "run", "episode"])
+    scored = scored.assign(checkpoint=scored.groupby(["method", "run"]).cumcount() + 1)
+    rows = []
+    for method in methods_present(scored):
+        for checkpoint, group in scored[scored["method"] == method].groupby("checkpoint"):
+            rows.append({"method": method, "checkpoint": int(checkpoint), "runs": group["run"].nunique(),
+                         "episodes": group["val_after_episodes"].mean(), "train_wall_s": group["train_wall_s"].mean(),
+                         "val_sum_rate_mean": group["val_sum_rate"].mean(),
+                         "val_sum_rate_min": group["val_sum_rate"].min(),
+                         "val_sum_rate_max": group["val_sum_rate"].max(),
+                         "val_sensing_ok_%": 100.0 * group["val_sensing_ok"].mean()})
+    return pd.DataFrame(rows, columns=columns)
+
+
+PROFILE_TAUS = (0.1, 0.25, 0.5, 0.75, 0.9)
+"""The thresholds τ the performance-profile table reports (the figure draws τ ∈ [0, 1])."""
+
+
+def normalised_scores(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per method, scenario, run and eval episode: (sum_rate − random) / (sca − random), the two references
+    taken on the same scenario and episode. Scenarios lacking either reference are left out; a failed episode
+    scores −inf (it meets no threshold).
+
+    Returns columns method, scenario_hash, run, episode, score.
+    """
+    def reference(method: str) -> pd.Series:
+        rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
+        return rows.groupby(["scenario_hash", "episode"])["sum_rate"].mean()
+
+    low, high = reference(RANDOM), reference(ORACLE)
+    keys = pd.MultiIndex.from_frame(episodes[["scenario_hash", "episode"]])
+    floor, ceiling = low.reindex(keys).to_numpy(), high.reindex(keys).to_numpy()
+    score = (episodes["sum_rate"].to_numpy() - floor) / (ceiling - floor)
+    score = np.where(episodes["status"].to_numpy() == "ok", score, -np.inf)
+    frame = episodes[["method", "scenario_hash", "run", "episode"]].assign(score=score)
+    return frame[np.isfinite(floor) & np.isfinite(ceiling)].reset_index(drop=True)
+
+
+def performance_profile(scores: pd.DataFrame, taus: np.ndarray) -> pd.DataFrame:
+    """The performance profile (Agarwal et al. 2021, rliable): per method, the share of its (scenario, run,
+    episode) scores at least each τ in ``taus``; columns method, tau, share."""
+    rows = []
+    for method in methods_present(scores):
+        values = scores.loc[scores["method"] == method, "score"].to_numpy()
+        rows += [{"method": method, "tau": float(tau), "share": float(np.mean(values >= tau))} for tau in taus]
+    return pd.DataFrame(rows, columns=["method", "tau", "share"])
+
+
+def performance_profile_table(scores: pd.DataFrame) -> pd.DataFrame:
+    """Per method: scenarios and scores counted, mean normalised score, and the share ≥ each of
+    ``PROFILE_TAUS`` (%), most scenarios first, then by mean score."""
+    rows = []
+    profile = performance_profile(scores, np.array(PROFILE_TAUS))
+    for method in methods_present(scores):
+        own = scores[scores["method"] == method]
+        finite = own["score"].replace(-np.inf, np.nan)
+        row = {"method": method, "scenarios": own["scenario_hash"].nunique(), "scores": len(own),
+               "score_mean": finite.mean()}
+        shares = profile[profile["method"] == method].set_index("tau")["share"]
+        row.update({f"share_ge_{tau:g}_%": 100.0 * shares[tau] for tau in PROFILE_TAUS})
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    return table.sort_values(["scenarios", "score_mean"], ascending=False, kind="stable").reset_index(drop=True)
+
+
+def decision_table(episodes: pd.DataFrame, train_s: dict[tuple[str, str], float]) -> pd.DataFrame:
+    """Rate against decision cost on one scenario: per method, mean eval sum_rate, median decide_ms (ms per slot
+    decision), the share of episodes meeting sensing, and training seconds per run; fastest decisions first."""
+    rows = []
+    for method in methods_present(episodes):
+        group = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
+        runs = max(1, group["run"].nunique())
+        scenario = group["scenario_hash"].iloc[0] if len(group) else ""
+        rows.append({"method": method, "sum_rate_mean": group["sum_rate"].mean(),
+                     "decide_ms_median": group["decide_ms"].median(),
+                     "sensing_ok_%": 100.0 * group["sensing_ok"].mean(),
+                     "train_s_per_run": train_s.get((scenario, method), 0.0) / runs})
+    return pd.DataFrame(rows).sort_values("decide_ms_median", kind="stable").reset_index(drop=True)
+
+
+def learners(curves: pd.DataFrame) -> list[str]:
+    """The methods whose beams and headings were learned: those with training curves, less ``HYBRID``."""
+    return [m for m in methods_present(curves) if m != HYBRID] if len(curves) else []
+
+
+def gap_table(episodes: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
+    """The gap decomposition, per scenario (columns n_uavs, n_slots) and pool of learners: the oracle's lead over
+    the pool's best learner (highest mean eval sum_rate) split exactly into beams (``sca-straight`` − best
+    learner: optimised beams on straight flights against everything the learner learned; negative when learning
+    the flights gains more than the beams lose) and trajectories (``sca`` − ``sca-straight``: what knowing the
+    target's path adds to the flights), and the share of the trajectory term that ``apg-hybrid``'s learned
+    headings recover under the engine's beams. The pools: every learner, and the model-free ones (no model
+    gradients: ``MODEL_GRADIENT`` left out). Rates are mean eval sum_rate, bps/Hz."""
+    ok = episodes[episodes["status"] == "ok"]
+    means = ok.groupby(["n_uavs", "n_slots", "method"])["sum_rate"].mean()
+    pools = {"any": learners(curves)}
+    pools["model-free"] = [m for m in pools["any"] if m not in MODEL_GRADIENT]
+    rows = []
+    for (n_uavs, n_slots), levels in means.groupby(level=["n_uavs", "n_slots"]):
+        levels = levels.droplevel(["n_uavs", "n_slots"])
+        if ORACLE not in levels or "sca-straight" not in levels:
+            continue
+        oracle, straight, hybrid = levels[ORACLE], levels["sca-straight"], levels.get(HYBRID, np.nan)
+        for pool, members in pools.items():
+            candidates = levels.reindex([m for m in members if m in levels.index])
+            if candidates.empty:
+                continue
+            best = candidates.idxmax()
+            total = oracle - candidates[best]
+            rows.append({"n_uavs": int(n_uavs), "n_slots": int(n_slots), "pool": pool, "best_learner": best,
+                         "best_learner_rate": candidates[best], "learners_compared": len(candidates),
+                         "sca_straight": straight, "apg_hybrid": hybrid, "sca": oracle, "total_gap": total,
+                         "beams_gap": straight - candidates[best], "trajectory_gap": oracle - straight,
+                         "beams_share_%": 100.0 * (straight - candidates[best]) / total,
+                         "hybrid_recovers_%": 100.0 * (hybrid - straight) / (oracle - straight)})
+    return pd.DataFrame(rows, columns=["n_uavs", "n_slots", "pool", "best_learner", "best_learner_rate",
+                                       "learners_compared", "sca_straight", "apg_hybrid", "sca", "total_gap",
+                                       "beams_gap", "trajectory_gap", "beams_share_%", "hybrid_recovers_%"])

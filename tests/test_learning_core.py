@@ -192,3 +192,42 @@ def test_training_and_evaluation_feed_the_actor_the_same_observations(options, m
         np.testing.assert_allclose(W, env.W[0, t], rtol=1e-12, atol=1e-15)
         free = ~experience.straight[0, t]
         np.testing.assert_allclose(np.angle(np.exp(1j * headings[free])), env.headings[0, t][free], atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["deeplsc-w", "apg"])
+def test_val_checkpoints_score_the_policy_without_changing_its_training(name, monkeypatch):
+    from lscbench import methods
+    from lscbench.harness.evaluate import method_rng, rollout_causal, score_trajectory
+    from lscbench.methods import learning
+    from lscbench.methods.base import FitContext
+
+    s = small_scenario()
+    if name == "apg":  # 8 gradient steps of 4 episodes each
+        monkeypatch.setattr(methods.get(name).__class__, "config",
+                            classmethod(lambda cls: AgentConfig(algorithm="apg", gradient_steps=8, batch_episodes=4)))
+    context = FitContext(run=1, seed=3, training_episodes=8)  # base seed 2
+    scored = methods.get(name)
+    records = scored.fit(s, context)
+    monkeypatch.setattr(learning.ValCurve, "__call__", lambda self, agent, finished: None)  # no scoring
+    plain = methods.get(name).fit(s, context)
+    for a, b in zip(records, plain, strict=True):  # scoring on val must leave the training records unchanged
+        assert a["sum_rate"] == b["sum_rate"] and a["sensing_snr_db"] == b["sensing_snr_db"]
+    assert not any("val_sum_rate" in r for r in plain)
+    points = [r for r in records if "val_sum_rate" in r]
+    steps = max(1, len(records) // learning.VAL_CHECKPOINTS)
+    assert [r["episode"] + 1 for r in points] == list(range(steps, len(records) + 1, steps))
+    per_record = 4 if name == "apg" else 1
+    assert [r["val_after_episodes"] for r in points] == [(r["episode"] + 1) * per_record for r in points]
+    walls = [r["train_wall_s"] for r in points]
+    assert all(w > 0 for w in walls) and walls == sorted(walls)
+    # The last checkpoint scored the trained policy: the harness's slot-by-slot causal rollout of the fitted
+    # method on the same val episodes (base seed) must give the same mean sum-rate and sensing share.
+    val = make_episodes(s, learning.VAL_EPISODES, seed=2, split="val")
+    rates, sensed = [], []
+    for row in range(len(val)):
+        positions, W, _, _ = rollout_causal(scored, s, val, row, method_rng(2, 1, row))
+        record, _ = score_trajectory(s, val, row, positions, W)
+        rates.append(record["sum_rate"])
+        sensed.append(record["sensing_ok"])
+    assert points[-1]["val_sum_rate"] == pytest.approx(np.mean(rates), rel=1e-5)
+    assert points[-1]["val_sensing_ok"] == pytest.approx(np.mean(sensed))

@@ -19,11 +19,18 @@ ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 # Short flights with faster UAVs (the boxes stay reachable), so the oracle's smoke runs take seconds.
 SMALL = ["n_antennas=4", "n_uavs=2", "n_slots=12", "uav_speed=30"]
-# The paper's grids shrunk to what a test affords; as in data.PLAN, the base T is left out of the second.
-SMOKE_PLAN = (data.Comparison("vs-n_uavs", "n_uavs", (2, 3)), data.Comparison("vs-n_slots", "n_slots", (16,)))
-FIGURES = ["fig3_learning_curves", "fig4_trajectories", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots"]
+# The paper's grids shrunk to what a test affords; as in data.PLAN, the base scenario has its own folder and the
+# sweeps leave it out. apg stands for the learners beyond the paper (apg-hybrid and deeplsc-tuned cost more, and
+# deeplsc-tuned has no tuned file for this scenario).
+SMOKE_METHODS = ("sca", "sca-straight", "random", *data.LEARNERS, "apg")
+SMOKE_PLAN = (data.Comparison("default", None, (), SMOKE_METHODS),
+              data.Comparison("vs-n_uavs", "n_uavs", (3,), SMOKE_METHODS),
+              data.Comparison("vs-n_slots", "n_slots", (16,), SMOKE_METHODS))
+FIGURES = ["fig3_learning_curves", "fig4_trajectories", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots",
+           *paper_figs_main.BEYOND_PAPER]
 TABLES = ["table2_sensing_snr", "table3_constraints_vs_n_uavs", "table4_constraints_vs_n_slots", "convergence",
-          "summary_base_scenario", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots", "claims"]
+          "summary_base_scenario", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots", "claims",
+          *paper_figs_main.BEYOND_PAPER]
 
 
 def small_scenario() -> Scenario:
@@ -47,6 +54,13 @@ def built(tmp_path_factory):
     return root, out
 
 
+def load(root: Path, *names: str) -> data.Results:
+    """The smoke results of the named folders (default: all of SMOKE_PLAN's)."""
+    scenarios = {s.content_hash(): s for s in [small_scenario()] + [
+        small_scenario().with_overrides([f"{c.field}={v}"]) for c in SMOKE_PLAN if c.field for v in c.values]}
+    return data.load_results([root / name for name in names or [c.name for c in SMOKE_PLAN]], scenarios)
+
+
 def test_every_figure_and_table_is_written_and_valid(built):
     _, out = built
     for name in FIGURES:
@@ -63,10 +77,10 @@ def test_every_figure_and_table_is_written_and_valid(built):
 
 def test_versus_tables_agree_with_the_episode_rows_and_respect_the_bound(built):
     root, out = built
-    results = data.load_results([root / c.name for c in SMOKE_PLAN])
+    results = load(root)
     figure5 = pd.read_csv(out / "fig5_sum_rate_vs_n_uavs.csv")
     figure6 = pd.read_csv(out / "fig6_sum_rate_vs_n_slots.csv")
-    # Fig. 6's T = 12 point is the base scenario, found in the other comparison's folder.
+    # Fig. 5's M = 2 and Fig. 6's T = 12 point are the base scenario, found in its own folder.
     assert set(figure6["n_slots"]) == {12, 16}
     assert set(figure5["n_uavs"]) == {2, 3}
     for field, table in (("n_uavs", figure5), ("n_slots", figure6)):
@@ -84,7 +98,7 @@ def test_versus_tables_agree_with_the_episode_rows_and_respect_the_bound(built):
 
 def test_table_ii_and_the_constraint_tables_count_the_episodes(built):
     root, out = built
-    results = data.load_results([root / c.name for c in SMOKE_PLAN])
+    results = load(root)
     episodes = data.select(results.episodes, small_scenario())
     episodes = episodes[episodes["status"] == "ok"]
     sensing = pd.read_csv(out / "table2_sensing_snr.csv").set_index("method")
@@ -100,7 +114,7 @@ def test_table_ii_and_the_constraint_tables_count_the_episodes(built):
 
 def test_the_trajectory_figure_draws_the_recorded_positions(built, tmp_path, monkeypatch):
     root, _ = built
-    results = data.load_results([root / "vs-n_uavs"])
+    results = load(root, "default")
     base = small_scenario()
     slots = data.select(results.slots, base)
     # Move one method's recorded path: the figure must follow the record, not recompute a trajectory.
@@ -179,7 +193,7 @@ def test_convergence_is_the_episode_after_which_the_average_stays_near_its_end()
 def test_committed_notebooks_carry_no_outputs():
     assert [p.name for p in NOTEBOOKS] == ["01_quickstart.ipynb", "02_drl_vs_optimisers.ipynb",
                                            "03_trajectories.ipynb", "04_sensing_calibration.ipynb",
-                                           "05_learning_curves.ipynb"]
+                                           "05_learning_curves.ipynb", "06_why_learning_falls_short.ipynb"]
     for path in NOTEBOOKS:
         for cell in nbformat.read(path, as_version=4).cells:
             if cell.cell_type == "code":
@@ -192,7 +206,8 @@ def test_notebook_runs_top_to_bottom(built, tmp_path, path):
     notebook = nbformat.read(path, as_version=4)
     first = notebook.cells[0]
     assert first.cell_type == "code" and first.source.lstrip("# ").count("RESULTS =") >= 1
-    results = tmp_path / "quickstart" if path.stem == "01_quickstart" else root / "vs-n_uavs"
+    results = tmp_path / "quickstart" if path.stem == "01_quickstart" else root if path.stem.startswith("06") \
+        else root / "default"
     first.source = f"RESULTS = {str(results)!r}\nN_EPISODES = 2\nWINDOW = 5"
     NotebookClient(notebook, timeout=900, kernel_name="python3",
                    resources={"metadata": {"path": str(tmp_path)}}).execute()
@@ -212,7 +227,8 @@ def test_a_rebuild_from_fewer_results_drops_what_they_cannot_support(built, tmp_
     out = tmp_path / "out"
     assert paper_figs_main.main(figure_args(root, out)) == 0
     assert (out / "fig6_sum_rate_vs_n_slots.png").is_file()
-    assert paper_figs_main.main(figure_args(root, out, "--results", str(root / "vs-n_uavs"))) == 0
+    assert paper_figs_main.main(figure_args(root, out, "--results", str(root / "default"),
+                                            "--results", str(root / "vs-n_uavs"))) == 0
     assert not (out / "fig6_sum_rate_vs_n_slots.png").exists()
     assert not (out / "table4_constraints_vs_n_slots.csv").exists()
     found = pd.read_csv(out / "claims.csv")
@@ -238,3 +254,80 @@ def test_pattern_claims_fail_on_a_measured_counterexample_before_the_grid_is_com
     ahead = frame.replace({"method": {"deeplsc": "deeplsc-cer", "deeplsc-cer": "deeplsc"}})
     ahead = ahead[ahead["n_uavs"] == 2]
     assert [c.verdict for c in claims.gap_claims(ahead, "n_uavs", "", claims.Bootstrap())] == [claims.UNMEASURED]
+
+
+def synthetic_grid() -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Episode rows on two scenarios (M = 2, 3) whose levels are known, and the curves that mark the learners."""
+    levels = {"random": 10.0, "sca": 110.0, "sca-straight": 80.0, "apg": 95.0, "apg-hybrid": 100.0,
+              "deeplsc": 30.0, "ac2": 60.0}
+    rows = []
+    for n_uavs in (2, 3):
+        for method, level in levels.items():
+            for run in range(1 if method in ("random", "sca", "sca-straight") else 2):
+                for episode in range(4):
+                    rows.append({"method": method, "run": run, "episode": episode, "n_uavs": n_uavs, "n_slots": 40,
+                                 "scenario_hash": f"m{n_uavs}", "status": "ok", "decide_ms": 1.0 + episode,
+                                 "sensing_ok": episode % 2 == 0,
+                                 "sum_rate": level + (episode - 1.5) * (0 if method in ("random", "sca") else 4)})
+    curves = pd.DataFrame({"method": ["apg", "apg-hybrid", "deeplsc", "ac2"], "run": 0, "episode": 0})
+    return pd.DataFrame(rows), curves
+
+
+def test_performance_profiles_normalise_each_episode_by_random_and_the_oracle():
+    episodes, _ = synthetic_grid()
+    scores = tables.normalised_scores(episodes)
+    by = scores.groupby("method")["score"]
+    assert np.allclose(by.get_group("sca"), 1.0) and np.allclose(by.get_group("random"), 0.0)
+    # ac2 on episode e: (60 + 4 (e − 1.5) − 10) / 100
+    expected = sorted((50 + 4 * (e - 1.5)) / 100 for e in range(4))
+    assert np.allclose(sorted(set(by.get_group("ac2").round(12))), expected)
+    profile = tables.performance_profile(scores, np.array([0.0, 0.45, 0.5, 0.55, 1.0]))
+    ac2 = profile[profile["method"] == "ac2"].set_index("tau")["share"]
+    assert ac2.to_dict() == {0.0: 1.0, 0.45: 0.75, 0.5: 0.5, 0.55: 0.25, 1.0: 0.0}  # scores .44 .48 .52 .56
+    for _, shares in profile.groupby("method")["share"]:
+        assert np.all(np.diff(shares.to_numpy()) <= 0)  # a share can only fall as τ rises
+    # A failed episode meets no threshold; a scenario without its references drops out.
+    failed = episodes.copy()
+    failed.loc[(failed["method"] == "ac2") & (failed["episode"] == 0), "status"] = "error"
+    again = tables.performance_profile(tables.normalised_scores(failed), np.array([0.0]))
+    assert again.set_index("method").loc["ac2", "share"] == pytest.approx(1 - 4 / 16)
+    lonely = episodes[~((episodes["scenario_hash"] == "m3") & (episodes["method"] == "random"))]
+    assert set(tables.normalised_scores(lonely)["scenario_hash"]) == {"m2"}
+
+
+def test_the_gap_decomposition_adds_up_to_the_oracles_lead():
+    episodes, curves = synthetic_grid()
+    gaps = tables.gap_table(episodes, curves)
+    assert len(gaps) == 4  # two scenarios × two pools
+    best = gaps.set_index("pool")["best_learner"]
+    assert set(best["any"]) == {"apg"} and set(best["model-free"]) == {"ac2"}  # apg-hybrid is never a learner
+    np.testing.assert_allclose(gaps["best_learner_rate"] + gaps["beams_gap"] + gaps["trajectory_gap"], gaps["sca"])
+    np.testing.assert_allclose(gaps["beams_gap"] + gaps["trajectory_gap"], gaps["total_gap"])
+    free = gaps[gaps["pool"] == "model-free"].iloc[0]
+    assert free["beams_gap"] == pytest.approx(20.0) and free["trajectory_gap"] == pytest.approx(30.0)
+    assert free["beams_share_%"] == pytest.approx(40.0) and free["hybrid_recovers_%"] == pytest.approx(200 / 3)
+
+
+def test_rate_against_decision_time_takes_medians_and_per_run_training_time():
+    episodes, _ = synthetic_grid()
+    base = episodes[episodes["scenario_hash"] == "m2"]
+    table = tables.decision_table(base, {("m2", "ac2"): 30.0}).set_index("method")
+    assert table.loc["ac2", "decide_ms_median"] == pytest.approx(2.5)
+    assert table.loc["ac2", "sum_rate_mean"] == pytest.approx(60.0)
+    assert table.loc["ac2", "train_s_per_run"] == pytest.approx(15.0)  # 2 runs
+    assert table.loc["ac2", "sensing_ok_%"] == pytest.approx(50.0)
+
+
+def test_sample_efficiency_follows_the_val_checkpoints_of_the_smoke_runs(built):
+    root, out = built
+    curves = data.select(load(root).curves, small_scenario())
+    table = pd.read_csv(out / "sample_efficiency.csv")
+    assert set(table["method"]) == set(data.LEARNERS) | {"apg"}
+    for method, rows in curves[curves["val_sum_rate"].notna()].groupby("method"):
+        final = rows[rows["episode"] == rows["episode"].max()]
+        last = table[table["method"] == method].sort_values("checkpoint").iloc[-1]
+        assert last["val_sum_rate_mean"] == pytest.approx(final["val_sum_rate"].mean())
+        assert last["episodes"] == pytest.approx(final["val_after_episodes"].mean())
+        assert last["val_sum_rate_min"] <= last["val_sum_rate_mean"] <= last["val_sum_rate_max"]
+    gaps = pd.read_csv(out / "gap_decomposition.csv")
+    np.testing.assert_allclose(gaps["best_learner_rate"] + gaps["beams_gap"] + gaps["trajectory_gap"], gaps["sca"])
