@@ -161,3 +161,18 @@ def recorded_scenarios(directory: Path) -> dict[str, Scenario]:
     meta = json.loads((Path(directory) / "meta.json").read_text())
     return {s["scenario_hash"]: Scenario.from_mapping({k: v for k, v in s.items() if k != "scenario_hash"})
             for s in meta["scenarios"]}
+
+
+def read_results(path: Path | str) -> tuple[Results, dict[str, Scenario]]:
+    """The results under ``path``, a ``compare --out`` folder or a folder of them (the published
+    ``benchmarks/results/<profile>``), and the scenarios present, by hash: those of ``PLAN`` around the
+    ``default`` preset and those the folders' meta.json record. For notebooks and other readers."""
+    path = Path(path)
+    folders = [path] if (path / UNITS).is_dir() else [p for p in sorted(path.iterdir()) if (p / UNITS).is_dir()]
+    scenarios = plan_scenarios(Scenario.preset("default"))
+    for folder in folders:
+        if (folder / "meta.json").is_file():
+            scenarios.update(recorded_scenarios(folder))
+    results = load_results(folders, scenarios)
+    present = set(results.episodes["scenario_hash"])
+    return results, {h: s for h, s in scenarios.items() if h in present}

@@ -231,9 +231,10 @@ def gap_decomposition(table: pd.DataFrame) -> plt.Figure:
     labels = [f"M={r.n_uavs}, T={r.n_slots}, {r.pool}:\n{LABELS.get(r.best_learner, r.best_learner)}"
               for r in table.itertuples()]
     y = np.arange(len(table))
-    parts = (("best learner", np.zeros(len(table)), table["best_learner_rate"], "#0072B2", None),
-             ("beams: sca-straight − best learner", table["best_learner_rate"], table["beams_gap"], "#56B4E9", "//"),
-             ("trajectories: sca − sca-straight", table["sca_straight"], table["trajectory_gap"], "0.75", ".."))
+    # The beams term last, so that a negative one (the learner past sca-straight) shows over the others.
+    parts = (("trajectories: sca − sca-straight", table["sca_straight"], table["trajectory_gap"], "0.75", ".."),
+             ("best learner", np.zeros(len(table)), table["best_learner_rate"], "#0072B2", None),
+             ("beams: sca-straight − best learner", table["best_learner_rate"], table["beams_gap"], "#56B4E9", "//"))
     for label, left, width, color, hatch in parts:
         axes.barh(y, width, left=left, color=color, hatch=hatch, edgecolor="black", linewidth=0.6, label=label)
     hybrid = table["apg_hybrid"]
