@@ -23,7 +23,7 @@ FIGURE_NAMES = {"n_uavs": ("fig5_sum_rate_vs_n_uavs", "table3_constraints_vs_n_u
 PAPER_TABLES = {"n_uavs": claims.PAPER_TABLE_III, "n_slots": claims.PAPER_TABLE_IV}
 BEYOND_PAPER = ("sample_efficiency", "performance_profiles", "rate_vs_decision_time", "gap_decomposition")
 """The figures harness §6 adds to the paper's, each with its table."""
-OUTPUTS = ("fig3_learning_curves", "fig4_trajectories", "convergence", "table2_sensing_snr", "summary_base_scenario",
+OUTPUTS = ("compute", "fig3_learning_curves", "fig4_trajectories", "convergence", "table2_sensing_snr", "summary_base_scenario",
            *(name for names in FIGURE_NAMES.values() for name in names[:2]), *BEYOND_PAPER, "claims")
 SUFFIXES = (".png", ".pdf", ".csv", ".md")
 
@@ -182,7 +182,8 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
 
 def beyond_paper(results: data.Results, base: Scenario, out: Path, bound: float, skipped: list[str]) -> list[Path]:
     """harness §6's four figures beyond the paper, each with its table: sample efficiency and rate against
-    decision time on the base scenario, performance profiles and the gap decomposition over the grid."""
+    decision time on the base scenario, performance profiles and the gap decomposition over the grid; and the
+    grid's compute table."""
     written = []
     episodes = data.select(results.episodes, base)
     curves = data.select(results.curves, base) if len(results.curves) else results.curves
@@ -214,6 +215,7 @@ def beyond_paper(results: data.Results, base: Scenario, out: Path, bound: float,
         written += write_table(gaps, out / "gap_decomposition")
     else:
         skipped.append("gap_decomposition: no scenario of the grid holds sca, sca-straight and a learner")
+    written += write_table(tables.compute_table(grid, results.train_s), out / "compute")
     return written
 
 

@@ -267,3 +267,16 @@ def gap_table(episodes: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["n_uavs", "n_slots", "pool", "best_learner", "best_learner_rate",
                                        "learners_compared", "sca_straight", "apg_hybrid", "sca", "total_gap",
                                        "beams_gap", "trajectory_gap", "beams_share_%", "hybrid_recovers_%"])
+
+
+def compute_table(episodes: pd.DataFrame, train_s: dict[tuple[str, str], float]) -> pd.DataFrame:
+    """What the results cost to make: per scenario (n_uavs, n_slots) and method, the runs, the training seconds
+    and the eval seconds (the episodes' ``wall_s``), summed over runs, as recorded by the machines that ran them."""
+    rows = []
+    for (scenario, n_uavs, n_slots, method), group in episodes.groupby(
+            ["scenario_hash", "n_uavs", "n_slots", "method"], sort=False):
+        train, evaluation = train_s.get((scenario, method), 0.0), float(group["wall_s"].sum())
+        rows.append({"n_uavs": int(n_uavs), "n_slots": int(n_slots), "method": method, "runs": group["run"].nunique(),
+                     "train_s": train, "eval_s": evaluation, "total_s": train + evaluation})
+    table = pd.DataFrame(rows, columns=["n_uavs", "n_slots", "method", "runs", "train_s", "eval_s", "total_s"])
+    return table.sort_values(["n_slots", "n_uavs", "total_s"], ascending=[True, True, False], kind="stable")
