@@ -23,7 +23,7 @@ FIGURE_NAMES = {"n_uavs": ("fig5_sum_rate_vs_n_uavs", "table3_constraints_vs_n_u
 PAPER_TABLES = {"n_uavs": claims.PAPER_TABLE_III, "n_slots": claims.PAPER_TABLE_IV}
 BEYOND_PAPER = ("sample_efficiency", "performance_profiles", "rate_vs_decision_time", "gap_decomposition")
 """The figures harness §6 adds to the paper's, each with its table."""
-OUTPUTS = ("compute", "fig3_learning_curves", "fig4_trajectories", "convergence", "table2_sensing_snr", "summary_base_scenario",
+OUTPUTS = ("compute", "questions", "fig3_learning_curves", "fig4_trajectories", "convergence", "table2_sensing_snr", "summary_base_scenario",
            *(name for names in FIGURE_NAMES.values() for name in names[:2]), *BEYOND_PAPER, "claims")
 SUFFIXES = (".png", ".pdf", ".csv", ".md")
 
@@ -183,7 +183,7 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
 def beyond_paper(results: data.Results, base: Scenario, out: Path, bound: float, skipped: list[str]) -> list[Path]:
     """harness §6's four figures beyond the paper, each with its table: sample efficiency and rate against
     decision time on the base scenario, performance profiles and the gap decomposition over the grid; and the
-    grid's compute table."""
+    grid's compute table and the base scenario's pairwise questions."""
     written = []
     episodes = data.select(results.episodes, base)
     curves = data.select(results.curves, base) if len(results.curves) else results.curves
@@ -194,6 +194,7 @@ def beyond_paper(results: data.Results, base: Scenario, out: Path, bound: float,
     else:
         skipped.append("sample_efficiency: no val checkpoints in the base scenario's training curves")
     if len(episodes):
+        written += write_table(tables.question_table(episodes, Bootstrap()), out / "questions")
         decision = tables.decision_table(episodes, results.train_s)
         written += figures.save(figures.rate_against_decision_time(decision), out / "rate_vs_decision_time")
         written += write_table(decision, out / "rate_vs_decision_time")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from lscbench.harness.stats import Bootstrap, summary_table
+from lscbench.harness.stats import Bootstrap, probability_of_improvement, summary_table
 from paper_figs.data import HYBRID, MODEL_GRADIENT, ORACLE, RANDOM, methods_present
 
 MOVING_WINDOW = 200
@@ -280,3 +280,33 @@ def compute_table(episodes: pd.DataFrame, train_s: dict[tuple[str, str], float])
                      "train_s": train, "eval_s": evaluation, "total_s": train + evaluation})
     table = pd.DataFrame(rows, columns=["n_uavs", "n_slots", "method", "runs", "train_s", "eval_s", "total_s"])
     return table.sort_values(["n_slots", "n_uavs", "total_s"], ascending=[True, True, False], kind="stable")
+
+
+QUESTIONS = (  # (A, B, what P(A > B) answers), on the base scenario
+    ("deeplsc-tuned", "deeplsc", "what tuning bought"),
+    ("deeplsc-tuned", "random", "whether the tuned core learned"),
+    ("deeplsc", "sb3-td3", "our DDPG core against SB3's TD3, on the paper's formulation"),
+    ("deeplsc-tuned", "sb3-td3-shaped", "the tuned core against TD3 with all three formulation options"),
+    ("sb3-td3-shaped", "sb3-td3", "what the formulation options buy TD3"),
+    ("apg", "deeplsc-tuned", "model gradients against sampled rewards, same actor"),
+    ("apg", "sca-straight", "a learned policy against optimised beams on straight flights"),
+    ("apg-hybrid", "sca-straight", "learned headings under the engine's beams against straight flights"),
+    ("sca", "apg-hybrid", "the oracle against the best hybrid"),
+)
+
+
+def question_table(episodes: pd.DataFrame, boot: Bootstrap) -> pd.DataFrame:
+    """The pairwise questions ``QUESTIONS`` on one scenario's episodes: mean sum_rate of each side, their
+    ratio, and P(A > B) with its 95 % interval over eval episodes; pairs with a side not run are left out."""
+    rows = []
+    present = set(episodes["method"])
+    for a, b, question in QUESTIONS:
+        if a not in present or b not in present:
+            continue
+        ok = episodes[episodes["status"] == "ok"]
+        rate_a, rate_b = (ok.loc[ok["method"] == m, "sum_rate"].mean() for m in (a, b))
+        poi = probability_of_improvement(episodes, a, b, boot=boot)
+        rows.append({"a": a, "b": b, "question": question, "sum_rate_a": rate_a, "sum_rate_b": rate_b,
+                     "ratio": rate_a / rate_b, "p_a_beats_b": poi.probability, "p_low": poi.low, "p_high": poi.high})
+    return pd.DataFrame(rows, columns=["a", "b", "question", "sum_rate_a", "sum_rate_b", "ratio", "p_a_beats_b",
+                                       "p_low", "p_high"])

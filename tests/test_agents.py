@@ -304,7 +304,9 @@ def test_smoke_training_curves_are_deterministic(tmp_path):
                 "--jobs", str(jobs), "--out", str(out)]
         assert compare.main(args) == 0
         frames.append(pd.read_parquet(out / "curves.parquet"))
-    pd.testing.assert_frame_equal(frames[0], frames[1])
+    # Everything but the val checkpoints' wall-clock seconds, which time the machine, not the training.
+    assert frames[0]["val_sum_rate"].notna().sum() == 60  # 20 checkpoints of each of the 3 smoke runs
+    pd.testing.assert_frame_equal(*(f.drop(columns="train_wall_s") for f in frames))
     curves = frames[0]
     assert curves.groupby("method")["episode"].apply(list).to_dict() == {
         name: list(range(20)) for name in ("ac2", "deeplsc", "deeplsc-cer")

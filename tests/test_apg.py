@@ -107,7 +107,7 @@ def test_apg_training_curves_are_deterministic_across_jobs(tmp_path):
                 "--out", str(out), "--save-agents", *TINY]
         assert compare.main(args) == 0
         frames.append(pd.read_parquet(out / "curves.parquet"))
-    pd.testing.assert_frame_equal(frames[0], frames[1])
+    pd.testing.assert_frame_equal(*(f.drop(columns="train_wall_s") for f in frames))  # less the wall-clock seconds
     curves = frames[0]
     assert sorted(curves["run"].unique()) == [0, 1]
     by_run = [curves[curves["run"] == run]["sum_rate"].to_numpy() for run in (0, 1)]

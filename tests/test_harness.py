@@ -196,8 +196,8 @@ def test_ray_executor_gives_the_local_episodes(tmp_path):
     # random, straight-zf and sca's two episode blocks were kept; deeplsc ran again.
     assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 4 and redone.is_dir()
     pd.testing.assert_frame_equal(episodes_of(out), episodes_of(tmp_path / "local"))
-    pd.testing.assert_frame_equal(pd.read_parquet(out / "curves.parquet"),
-                                  pd.read_parquet(tmp_path / "local" / "curves.parquet"))
+    pd.testing.assert_frame_equal(*(pd.read_parquet(folder / "curves.parquet").drop(columns="train_wall_s")
+                                    for folder in (out, tmp_path / "local")))  # less the wall-clock seconds
 
 
 # ---- regression checks ----------------------------------------------------------------------------------

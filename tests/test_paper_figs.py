@@ -331,3 +331,17 @@ def test_sample_efficiency_follows_the_val_checkpoints_of_the_smoke_runs(built):
         assert last["val_sum_rate_min"] <= last["val_sum_rate_mean"] <= last["val_sum_rate_max"]
     gaps = pd.read_csv(out / "gap_decomposition.csv")
     np.testing.assert_allclose(gaps["best_learner_rate"] + gaps["beams_gap"] + gaps["trajectory_gap"], gaps["sca"])
+
+
+def test_the_pairwise_questions_report_both_means_and_the_probability_of_improvement():
+    episodes, _ = synthetic_grid()
+    base = episodes[episodes["scenario_hash"] == "m2"].assign(episode_hash=lambda f: "e" + f["episode"].astype(str))
+    table = tables.question_table(base, claims.Bootstrap())
+    # Of the questions, only those whose two methods ran.
+    assert list(zip(table["a"], table["b"])) == [("apg", "sca-straight"), ("apg-hybrid", "sca-straight"),
+                                                 ("sca", "apg-hybrid")]
+    row = table.iloc[0]
+    assert row["sum_rate_a"] == pytest.approx(95.0) and row["ratio"] == pytest.approx(95.0 / 80.0)
+    # On every episode both of apg's runs beat sca-straight's one (95 + 4 (e − 1.5) against 80 + 4 (e − 1.5)).
+    expected = claims.probability_of_improvement(base, "apg", "sca-straight").probability
+    assert row["p_a_beats_b"] == pytest.approx(expected) and row["p_a_beats_b"] == pytest.approx(1.0)
