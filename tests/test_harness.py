@@ -142,9 +142,10 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path):
     resumed, uninterrupted = episodes_of(out), episodes_of(reference)
     assert not resumed.duplicated(["scenario_hash", "method", "run", "episode"]).any()
     pd.testing.assert_frame_equal(resumed, uninterrupted)
-    for name in ("slots", "curves"):
-        pd.testing.assert_frame_equal(pd.read_parquet(out / f"{name}.parquet"),
-                                      pd.read_parquet(reference / f"{name}.parquet"))
+    for name in ("slots", "curves"):  # the curves less their wall-clock seconds
+        pd.testing.assert_frame_equal(*(pd.read_parquet(folder / f"{name}.parquet").drop(columns="train_wall_s",
+                                                                                         errors="ignore")
+                                        for folder in (out, reference)))
     assert len(list(units.glob("sca-run0-*-ep1-1-*"))) == 2  # one block unit per scenario for episode 1
 
 

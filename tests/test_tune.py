@@ -59,12 +59,22 @@ def test_a_study_resumes_scores_on_val_only_and_writes_its_best(tmp_path, monkey
 
 def test_deeplsc_tuned_without_a_file_is_refused_before_any_work(tmp_path, capsys):
     out = tmp_path / "x"
-    assert compare.main(["--methods", "deeplsc-tuned", "--set", "n_uavs=3", "--out", str(out)]) == 2
+    assert compare.main(["--methods", "deeplsc-tuned", "--set", "n_uavs=6", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "lscbench/agents/tuned" in err and "python -m lscbench.tune" in err
     assert not out.exists()
     with pytest.raises(ConfigError, match="^deeplsc-tuned: no tuned configuration"):
-        load_tuned(Scenario.preset("default").replace(n_uavs=3))
+        load_tuned(Scenario.preset("default").replace(n_uavs=6))
+
+
+@pytest.mark.parametrize("override", ["n_uavs=2", "n_uavs=3", "n_uavs=5", "n_slots=50", "n_slots=60", "n_slots=70"])
+def test_the_grid_reuses_the_default_tuned_configuration_and_says_so(override):
+    base = Scenario.preset("default")
+    tuned, provenance = load_tuned(base)
+    moved, transferred = load_tuned(base.with_overrides([override]))
+    assert moved == tuned and "transferred_to" not in provenance
+    assert transferred["transferred_to"] == base.with_overrides([override]).content_hash()
+    assert transferred["scenario_hash"] == base.content_hash()
 
 
 def test_a_trial_of_an_older_space_is_rebuilt_with_the_defaults_it_ran_with():
