@@ -36,6 +36,8 @@ for _algorithm, _color in (("td3", "#44AA99"), ("sac", "#999933"), ("ppo", "#AA4
 BOUND_STYLE = {"color": "0.45", "linestyle": (0, (6, 2)), "linewidth": 1.6}
 BOUND_LABEL = "DPC bound, oracle's trajectory"
 RATE_LABEL = "sum-rate over the episode [bps/Hz]"
+ZOOM_TAU = 0.15
+"""The right edge of the performance profiles' zoomed panel."""
 
 
 def style(method: str) -> dict:
@@ -185,19 +187,22 @@ def performance_profiles(profile: pd.DataFrame, scenarios: dict[str, int]) -> pl
 
     profile: ``paper_figs.tables.performance_profile`` rows.
     """
-    figure, axes = plt.subplots(figsize=(6.8, 4.4))
+    figure, axes = plt.subplots(1, 2, figsize=(11.0, 4.4), sharey=True)
     for method in methods_present(profile):
         rows = profile[profile["method"] == method]
         kw = style(method)
         kw["label"] = f"{kw['label']} ({scenarios[method]} scen.)"
-        axes.plot(rows["tau"], rows["share"], markevery=max(1, len(rows) // 6), markersize=5, linewidth=1.4,
-                  drawstyle="steps-post", **kw)
-    axes.set_xlim(0.0, 1.0)
-    axes.set_ylim(-0.02, 1.02)
-    axes.set_xlabel("τ, normalised score (sum-rate − random) / (sca − random)")
-    axes.set_ylabel("share of (scenario, run, episode) with score ≥ τ")
-    axes.grid(alpha=0.3)
-    axes.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
+        for ax in axes:
+            ax.plot(rows["tau"], rows["share"], markevery=max(1, len(rows) // 6), markersize=5, linewidth=1.4,
+                    drawstyle="steps-post", **kw)
+    # The right panel zooms into small τ, where the model-free learners' profiles fall.
+    for ax, right in zip(axes, (1.0, ZOOM_TAU)):
+        ax.set_xlim(0.0, right)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel("τ, normalised score (sum-rate − random) / (sca − random)")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("share of (scenario, run, episode) with score ≥ τ")
+    axes[1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
     return figure
 
 
