@@ -43,6 +43,8 @@ def build_parser() -> compare.OneLineParser:
                         help="override a field of the base scenario")
     parser.add_argument("--episodes", type=int, default=16, help="eval episodes of each --run comparison (>= 1)")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes of each --run comparison (>= 1)")
+    parser.add_argument("--executor", default="local", choices=["local", "ray"], help="where --run's units run")
+    parser.add_argument("--ray-address", default=None, help="the Ray cluster of --executor ray (e.g. auto)")
     parser.add_argument("--episode", type=int, default=0, help="eval episode of the trajectory figure (>= 0)")
     parser.add_argument("--uav", type=int, default=0, help="UAV of the trajectory figure (0 … M−1)")
     return parser
@@ -93,7 +95,8 @@ def run_comparisons(args, root: Path) -> int:
     status = 0
     for comparison in data.PLAN:
         argv = comparison.arguments(root, args.profile, args.scenario, args.set, args.jobs) + [
-            "--episodes", str(args.episodes)]
+            "--episodes", str(args.episodes), "--executor", args.executor] + (
+            ["--ray-address", args.ray_address] if args.ray_address else [])
         print("paper_figs: python -m lscbench.compare " + " ".join(argv), file=sys.stderr)
         code = compare.main(argv)
         if code == 2:
