@@ -219,8 +219,19 @@ def beyond_paper(results: data.Results, base: Scenario, out: Path, bound: float,
         written += write_table(gaps, out / "gap_decomposition")
     else:
         skipped.append("gap_decomposition: no scenario of the grid holds sca, sca-straight and a learner")
-    written += write_table(tables.compute_table(grid, results.train_s), out / "compute")
+    written += write_table(tables.compute_table(grid, results.train_s, planned_methods(base)), out / "compute")
     return written
+
+
+def planned_methods(base: Scenario) -> dict[tuple[int, int], tuple[str, ...]]:
+    """The methods ``data.PLAN`` runs at each (n_uavs, n_slots) around ``base``."""
+    planned: dict[tuple[int, int], tuple[str, ...]] = {}
+    for comparison in data.PLAN:
+        points = [base.with_overrides([f"{comparison.field}={v}"]) for v in comparison.values] \
+            if comparison.field else [base]
+        for point in points:
+            planned[(point.n_uavs, point.n_slots)] = comparison.methods
+    return planned
 
 
 def trajectory_figure(slots: pd.DataFrame, base: Scenario, args, out: Path) -> list[Path]:

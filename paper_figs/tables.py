@@ -269,15 +269,21 @@ def gap_table(episodes: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
                                        "beams_gap", "trajectory_gap", "beams_share_%", "hybrid_recovers_%"])
 
 
-def compute_table(episodes: pd.DataFrame, train_s: dict[tuple[str, str], float]) -> pd.DataFrame:
+def compute_table(episodes: pd.DataFrame, train_s: dict[tuple[str, str], float],
+                  planned: dict[tuple[int, int], tuple[str, ...]]) -> pd.DataFrame:
     """What the results cost to make: per scenario (n_uavs, n_slots) and method, the runs, the training seconds
-    and the eval seconds (the episodes' ``wall_s``), summed over runs, as recorded by the machines that ran them."""
-    rows = []
+    and the eval seconds (the episodes' ``wall_s``), summed over runs, as recorded by the machines that ran them;
+    and a row with 0 runs for each method that ``planned`` names at a scenario but the results lack."""
+    rows, seen = [], set()
     for (scenario, n_uavs, n_slots, method), group in episodes.groupby(
             ["scenario_hash", "n_uavs", "n_slots", "method"], sort=False):
         train, evaluation = train_s.get((scenario, method), 0.0), float(group["wall_s"].sum())
+        seen.add((int(n_uavs), int(n_slots), method))
         rows.append({"n_uavs": int(n_uavs), "n_slots": int(n_slots), "method": method, "runs": group["run"].nunique(),
                      "train_s": train, "eval_s": evaluation, "total_s": train + evaluation})
+    for (n_uavs, n_slots), methods in planned.items():
+        rows += [{"n_uavs": n_uavs, "n_slots": n_slots, "method": m, "runs": 0, "train_s": np.nan, "eval_s": np.nan,
+                  "total_s": np.nan} for m in methods if (n_uavs, n_slots, m) not in seen]
     table = pd.DataFrame(rows, columns=["n_uavs", "n_slots", "method", "runs", "train_s", "eval_s", "total_s"])
     return table.sort_values(["n_slots", "n_uavs", "total_s"], ascending=[True, True, False], kind="stable")
 
