@@ -239,8 +239,8 @@ def gap_table(episodes: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
     the pool's best learner (highest mean eval sum_rate) split exactly into beams (``sca-straight`` − best
     learner: optimised beams on straight flights against everything the learner learned; negative when learning
     the flights gains more than the beams lose) and trajectories (``sca`` − ``sca-straight``: what knowing the
-    target's path adds to the flights), and the share of the trajectory term that ``apg-hybrid``'s learned
-    headings recover under the engine's beams. The pools: every learner, and the model-free ones (no model
+    target's path adds to the flights), the beams term's share of the lead (when the oracle leads), and the share
+    of the trajectory term that ``apg-hybrid``'s learned headings recover under the engine's beams. The pools: every learner, and the model-free ones (no model
     gradients: ``MODEL_GRADIENT`` left out). Rates are mean eval sum_rate, bps/Hz."""
     ok = episodes[episodes["status"] == "ok"]
     means = ok.groupby(["n_uavs", "n_slots", "method"])["sum_rate"].mean()
@@ -262,7 +262,9 @@ def gap_table(episodes: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
                          "best_learner_rate": candidates[best], "learners_compared": len(candidates),
                          "sca_straight": straight, "apg_hybrid": hybrid, "sca": oracle, "total_gap": total,
                          "beams_gap": straight - candidates[best], "trajectory_gap": oracle - straight,
-                         "beams_share_%": 100.0 * (straight - candidates[best]) / total,
+                         # A share of the lead only when there is one: a learner can pass the oracle, which is
+                         # a per-slot optimiser, not an optimum (the DPC bound is the ceiling).
+                         "beams_share_%": 100.0 * (straight - candidates[best]) / total if total > 0 else np.nan,
                          "hybrid_recovers_%": 100.0 * (hybrid - straight) / (oracle - straight)})
     return pd.DataFrame(rows, columns=["n_uavs", "n_slots", "pool", "best_learner", "best_learner_rate",
                                        "learners_compared", "sca_straight", "apg_hybrid", "sca", "total_gap",
