@@ -23,8 +23,9 @@ FIGURE_NAMES = {"n_uavs": ("fig5_sum_rate_vs_n_uavs", "table3_constraints_vs_n_u
 PAPER_TABLES = {"n_uavs": claims.PAPER_TABLE_III, "n_slots": claims.PAPER_TABLE_IV}
 BEYOND_PAPER = ("sample_efficiency", "performance_profiles", "rate_vs_decision_time", "gap_decomposition")
 """The figures harness §6 adds to the paper's, each with its table."""
-OUTPUTS = ("compute", "questions", "fig3_learning_curves", "fig4_trajectories", "convergence", "table2_sensing_snr", "summary_base_scenario",
-           *(name for names in FIGURE_NAMES.values() for name in names[:2]), *BEYOND_PAPER, "claims")
+OUTPUTS = ("fig3_learning_curves", "fig4_trajectories", "convergence", "table2_sensing_snr", "summary_base_scenario",
+           *(name for names in FIGURE_NAMES.values() for name in names[:2]), *BEYOND_PAPER, "questions", "compute",
+           "claims")
 SUFFIXES = (".png", ".pdf", ".csv", ".md")
 
 
@@ -135,13 +136,13 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
     episodes = data.select(results.episodes, base)
     slots = data.select(results.slots, base)
     curves = data.select(results.curves, base) if len(results.curves) else results.curves
+    bound = float(tables.oracle_bound(slots).get(base.content_hash(), float("nan")))
     if len(episodes) == 0:
         skipped.append(f"Fig. 3, Table II, Fig. 4: no results for the base scenario {base.content_hash()}")
         found += [claims.convergence_claim(pd.DataFrame(), runs), *claims.sensing_claims(
             tables.sensing_table(episodes, curves, base.snr_min), base.snr_min, runs),
             *claims.relative_claims(episodes, runs, boot)]
     else:
-        bound = float(tables.oracle_bound(slots).get(base.content_hash(), float("nan")))
         if len(curves):
             figure = figures.learning_curves(curves, figures.reference_levels(episodes, bound))
             written += figures.save(figure, out / "fig3_learning_curves")
@@ -177,19 +178,19 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
         found += claims.monotone_claims(rows, field, runs)
         if field == "n_slots":
             found += claims.every_point_claim(rows, runs)
-    written += beyond_paper(results, base, out, bound if len(episodes) else float("nan"), skipped)
+    written += beyond_paper(results, base, episodes, curves, bound, out, skipped)
     table = claims.claims_table(found)
     written += write_table(table, out / "claims")
     return written, skipped
 
 
-def beyond_paper(results: data.Results, base: Scenario, out: Path, bound: float, skipped: list[str]) -> list[Path]:
+def beyond_paper(results: data.Results, base: Scenario, episodes: pd.DataFrame, curves: pd.DataFrame, bound: float,
+                 out: Path, skipped: list[str]) -> list[Path]:
     """harness §6's four figures beyond the paper, each with its table: sample efficiency and rate against
-    decision time on the base scenario, performance profiles and the gap decomposition over the grid; and the
-    grid's compute table and the base scenario's pairwise questions."""
+    decision time on the base scenario (its ``episodes``, ``curves`` and oracle ``bound``), performance profiles
+    and the gap decomposition over the grid; and the grid's compute table and the base scenario's pairwise
+    questions."""
     written = []
-    episodes = data.select(results.episodes, base)
-    curves = data.select(results.curves, base) if len(results.curves) else results.curves
     efficiency = tables.sample_efficiency_table(curves)
     if len(efficiency):
         figure = figures.sample_efficiency(efficiency, figures.reference_levels(episodes, bound))
@@ -219,19 +220,8 @@ def beyond_paper(results: data.Results, base: Scenario, out: Path, bound: float,
         written += write_table(gaps, out / "gap_decomposition")
     else:
         skipped.append("gap_decomposition: no scenario of the grid holds sca, sca-straight and a learner")
-    written += write_table(tables.compute_table(grid, results.train_s, planned_methods(base)), out / "compute")
+    written += write_table(tables.compute_table(grid, results.train_s, data.planned_methods(base)), out / "compute")
     return written
-
-
-def planned_methods(base: Scenario) -> dict[tuple[int, int], tuple[str, ...]]:
-    """The methods ``data.PLAN`` runs at each (n_uavs, n_slots) around ``base``."""
-    planned: dict[tuple[int, int], tuple[str, ...]] = {}
-    for comparison in data.PLAN:
-        points = [base.with_overrides([f"{comparison.field}={v}"]) for v in comparison.values] \
-            if comparison.field else [base]
-        for point in points:
-            planned[(point.n_uavs, point.n_slots)] = comparison.methods
-    return planned
 
 
 def trajectory_figure(slots: pd.DataFrame, base: Scenario, args, out: Path) -> list[Path]:

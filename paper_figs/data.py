@@ -87,10 +87,20 @@ KEYS = {
 }
 
 
-def plan_scenarios(base: Scenario) -> dict[str, Scenario]:
-    """The scenarios of ``PLAN`` around ``base``, by content hash."""
-    scenarios = [base] + [base.with_overrides([f"{c.field}={v}"]) for c in PLAN if c.field for v in c.values]
-    return {s.content_hash(): s for s in scenarios}
+def plan_points(base: Scenario, plan: tuple[Comparison, ...] = PLAN) -> list[tuple[Scenario, Comparison]]:
+    """Every scenario of ``plan`` around ``base``, with the comparison that runs it."""
+    return [(base.with_overrides([f"{c.field}={v}"]) if c.field else base, c)
+            for c in plan for v in (c.values if c.field else (None,))]
+
+
+def plan_scenarios(base: Scenario, plan: tuple[Comparison, ...] = PLAN) -> dict[str, Scenario]:
+    """The scenarios of ``plan`` around ``base``, by content hash."""
+    return {s.content_hash(): s for s, _ in plan_points(base, plan)}
+
+
+def planned_methods(base: Scenario, plan: tuple[Comparison, ...] = PLAN) -> dict[tuple[int, int], tuple[str, ...]]:
+    """The methods ``plan`` runs at each (n_uavs, n_slots) around ``base``."""
+    return {(s.n_uavs, s.n_slots): c.methods for s, c in plan_points(base, plan)}
 
 
 def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Results:

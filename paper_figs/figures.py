@@ -152,7 +152,6 @@ def versus(table: pd.DataFrame, field: str, xlabel: str) -> plt.Figure:
     return figure
 
 
-
 def sample_efficiency(table: pd.DataFrame, reference: dict[str, float]) -> plt.Figure:
     """The noise-free policy's mean val sum_rate while it trains, against training episodes (APG: model
     rollouts) and against training wall time; mean over runs, band = range over runs; ``reference`` as in

@@ -55,13 +55,9 @@ def versus_table(episodes: pd.DataFrame, slots: pd.DataFrame, field: str | None,
     hashes = ordered.drop_duplicates(["scenario_hash", "method"])["scenario_hash"].to_numpy()  # summary_table's order
     bound = oracle_bound(slots)
     table["dpc_bound_oracle"] = [bound.get(h, np.nan) for h in hashes]
-    oracle_label = f"{ORACLE} (oracle)"
-    oracle_mean = {h: m for h, label, m in zip(hashes, table["method"], table["sum_rate_mean"])
-                   if label == oracle_label}
-    table["of_oracle"] = [m / oracle_mean.get(h, np.nan) for h, m in zip(hashes, table["sum_rate_mean"])]
-    straight_mean = {h: m for h, label, m in zip(hashes, table["method"], table["sum_rate_mean"])
-                     if label == "sca-straight"}
-    table["of_sca_straight"] = [m / straight_mean.get(h, np.nan) for h, m in zip(hashes, table["sum_rate_mean"])]
+    for column, reference in (("of_oracle", f"{ORACLE} (oracle)"), ("of_sca_straight", "sca-straight")):
+        level = {h: m for h, label, m in zip(hashes, table["method"], table["sum_rate_mean"]) if label == reference}
+        table[column] = [m / level.get(h, np.nan) for h, m in zip(hashes, table["sum_rate_mean"])]
     table["of_bound"] = table["sum_rate_mean"] / table["dpc_bound_oracle"]
     return table
 
@@ -135,7 +131,6 @@ def constraint_markdown(table: pd.DataFrame, field: str) -> str:
             lines.append(f"| {method} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
-
 
 
 def sample_efficiency_table(curves: pd.DataFrame) -> pd.DataFrame:
@@ -240,8 +235,9 @@ def gap_table(episodes: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
     learner: optimised beams on straight flights against everything the learner learned; negative when learning
     the flights gains more than the beams lose) and trajectories (``sca`` − ``sca-straight``: what knowing the
     target's path adds to the flights), the beams term's share of the lead (when the oracle leads), and the share
-    of the trajectory term that ``apg-hybrid``'s learned headings recover under the engine's beams. The pools: every learner, and the model-free ones (no model
-    gradients: ``MODEL_GRADIENT`` left out). Rates are mean eval sum_rate, bps/Hz."""
+    of the trajectory term that ``apg-hybrid``'s learned headings recover under the engine's beams. The pools:
+    every learner, and the model-free ones (no model gradients: ``MODEL_GRADIENT`` left out). Rates are mean eval
+    sum_rate, bps/Hz."""
     ok = episodes[episodes["status"] == "ok"]
     means = ok.groupby(["n_uavs", "n_slots", "method"])["sum_rate"].mean()
     pools = {"any": learners(curves)}
@@ -308,10 +304,10 @@ def question_table(episodes: pd.DataFrame, boot: Bootstrap) -> pd.DataFrame:
     ratio, and P(A > B) with its 95 % interval over eval episodes; pairs with a side not run are left out."""
     rows = []
     present = set(episodes["method"])
+    ok = episodes[episodes["status"] == "ok"]
     for a, b, question in QUESTIONS:
         if a not in present or b not in present:
             continue
-        ok = episodes[episodes["status"] == "ok"]
         rate_a, rate_b = (ok.loc[ok["method"] == m, "sum_rate"].mean() for m in (a, b))
         poi = probability_of_improvement(episodes, a, b, boot=boot)
         rows.append({"a": a, "b": b, "question": question, "sum_rate_a": rate_a, "sum_rate_b": rate_b,

@@ -56,9 +56,8 @@ def built(tmp_path_factory):
 
 def load(root: Path, *names: str) -> data.Results:
     """The smoke results of the named folders (default: all of SMOKE_PLAN's)."""
-    scenarios = {s.content_hash(): s for s in [small_scenario()] + [
-        small_scenario().with_overrides([f"{c.field}={v}"]) for c in SMOKE_PLAN if c.field for v in c.values]}
-    return data.load_results([root / name for name in names or [c.name for c in SMOKE_PLAN]], scenarios)
+    return data.load_results([root / name for name in names or [c.name for c in SMOKE_PLAN]],
+                             data.plan_scenarios(small_scenario(), SMOKE_PLAN))
 
 
 def test_every_figure_and_table_is_written_and_valid(built):
