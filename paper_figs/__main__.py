@@ -175,9 +175,9 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
             skipped.append(f"{figure_name}, {table_name}: results hold {rows[field].nunique()} value(s) of {field}")
         found += claims.grid_claims(constraints, field, PAPER_TABLES[field], paper_name, runs)
         found += claims.gap_claims(rows, field, runs, boot)
-        found += claims.monotone_claims(rows, field, runs)
+        found += claims.monotone_claims(rows, field, runs, boot)
         if field == "n_slots":
-            found += claims.every_point_claim(rows, runs)
+            found += claims.every_point_claim(rows, runs, boot)
     written += beyond_paper(results, base, episodes, curves, bound, out, skipped)
     table = claims.claims_table(found)
     written += write_table(table, out / "claims")

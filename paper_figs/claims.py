@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from lscbench.harness.stats import Bootstrap, probability_of_improvement
+from lscbench.harness.stats import Bootstrap, Improvement, probability_of_improvement
 
 REPRODUCED, DIRECTION, NOT_REPRODUCED, UNMEASURED = "reproduced", "direction only", "not reproduced", \
     "not yet measured"
@@ -76,7 +76,24 @@ def clearly(episodes: pd.DataFrame, better: str, worse: str, boot: Bootstrap) ->
     """+1 if ``better`` beats ``worse`` clearly, −1 if it clearly loses, 0 if unclear; and P(better > worse)."""
     poi = probability_of_improvement(episodes, better, worse, boot=boot)
     text = f"P({better} > {worse}) = {poi.probability:.2f} [{poi.low:.2f}, {poi.high:.2f}]"
-    return (1 if poi.low > 0.5 else -1 if poi.high < 0.5 else 0), text
+    return direction(poi), text
+
+
+def direction(poi: Improvement) -> int:
+    """+1 if the 95 % interval of P(X > Y) lies above ½, −1 if below, 0 if it holds ½ (or is NaN)."""
+    return 1 if poi.low > 0.5 else -1 if poi.high < 0.5 else 0
+
+
+def rise(episodes: pd.DataFrame, field: str, low, high, boot: Bootstrap) -> Improvement:
+    """P(sum_rate at ``field`` = ``high`` > at ``low``) over one method's rows, eval episode i of one scenario
+    paired with episode i of the other.
+
+    The pairing is sound on both sweeps: over M the pairs share their target path (system-model.md §8); over T
+    they are independent draws, which a pairing by index leaves unbiased."""
+    points = episodes[episodes[field].isin((low, high))]
+    paired = points.assign(method=np.where(points[field] == high, "high", "low"), scenario_hash="",
+                           episode_hash=points["episode"].astype(str))
+    return probability_of_improvement(paired, "high", "low", boot=boot)
 
 
 def relative_claims(episodes: pd.DataFrame, runs: str, boot: Bootstrap) -> list[Claim]:
@@ -200,25 +217,27 @@ def gap_claims(episodes: pd.DataFrame, field: str, runs: str, boot: Bootstrap) -
     return claims
 
 
-def every_point_claim(episodes: pd.DataFrame, runs: str) -> list[Claim]:
-    """§V-D: DeepLSC beats DeepLSC-CER by more than 11.68 % at every T of the grid."""
+def every_point_claim(episodes: pd.DataFrame, runs: str, boot: Bootstrap) -> list[Claim]:
+    """§V-D: DeepLSC beats DeepLSC-CER, clearly and by more than 11.68 %, at every T of the grid."""
     wording, paper = "DeepLSC > CER by more than 11.68 % at every T", 0.1168
-    gains = {}
+    gains, clear = {}, {}
     for value in GRIDS["n_slots"]:
         rows = episodes[episodes["n_slots"] == value]
         a, b = mean_rate(rows, "deeplsc"), mean_rate(rows, "deeplsc-cer")
         if np.isfinite(a) and np.isfinite(b):
             gains[value] = a / b - 1
-    text = ", ".join(f"{g:+.1%} at T={v}" for v, g in gains.items()) or "—"
-    if any(g <= paper for g in gains.values()):
+            clear[value] = clearly(rows, "deeplsc", "deeplsc-cer", boot)[0] > 0
+    text = ", ".join(f"{g:+.1%}{'' if clear[v] else ' (unclear)'} at T={v}" for v, g in gains.items()) or "—"
+    if any(g <= paper or not clear[v] for v, g in gains.items()):
         verdict = NOT_REPRODUCED
     else:
         verdict = REPRODUCED if len(gains) == len(GRIDS["n_slots"]) else UNMEASURED
     return [Claim(wording, f"> {paper:+.2%} at T = 40 … 70", f"{text} ({runs})" if gains else text, verdict)]
 
 
-def monotone_claims(episodes: pd.DataFrame, field: str, runs: str) -> list[Claim]:
-    """§V-C/D: every scheme's mean sum-rate rises with ``field`` over the paper's grid."""
+def monotone_claims(episodes: pd.DataFrame, field: str, runs: str, boot: Bootstrap) -> list[Claim]:
+    """§V-C/D: every scheme's sum-rate rises with ``field`` over the paper's grid: each step between measured
+    values must be a clear rise (``rise``), as the module's rule asks of every difference."""
     claims = []
     for method in PAPER_SENSING_DB:
         rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
@@ -226,12 +245,16 @@ def monotone_claims(episodes: pd.DataFrame, field: str, runs: str) -> list[Claim
         wording = f"{method}: sum-rate rises with {field}"
         text = ", ".join("—" if np.isnan(v) else f"{v:.1f}" for v in means) + f" at {field} = " + \
             ", ".join(map(str, GRIDS[field]))
-        measured = means.dropna().to_numpy()  # in grid order: a fall between measured points breaks the claim
-        if measured.size >= 2 and bool(np.any(np.diff(measured) <= 0)):
+        measured = [value for value in GRIDS[field] if np.isfinite(means[value])]  # in grid order
+        steps = [rise(rows, field, low, high, boot) for low, high in zip(measured, measured[1:])]
+        if steps:
+            text += "; P(rise) per step " + ", ".join(f"{p.probability:.2f} [{p.low:.2f}, {p.high:.2f}]"
+                                                      for p in steps)
+        if any(direction(p) <= 0 for p in steps):  # a fall, or a step the runs cannot tell from none
             verdict = NOT_REPRODUCED
         else:
             verdict = UNMEASURED if means.isna().any() else REPRODUCED
-        claims.append(Claim(wording, "rises", f"{text} ({runs})" if measured.size else text, verdict))
+        claims.append(Claim(wording, "rises", f"{text} ({runs})" if measured else text, verdict))
     return claims
 
 

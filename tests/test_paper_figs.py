@@ -245,7 +245,7 @@ def test_pattern_claims_fail_on_a_measured_counterexample_before_the_grid_is_com
                                  "scenario_hash": f"m{n_uavs}", "episode_hash": f"m{n_uavs}e{episode}",
                                  "status": "ok", "sum_rate": level + episode + 0.1 * run})
     frame = pd.DataFrame(rows)
-    rising = {c.claim: c.verdict for c in claims.monotone_claims(frame, "n_uavs", "2 runs")}
+    rising = {c.claim: c.verdict for c in claims.monotone_claims(frame, "n_uavs", "2 runs", claims.Bootstrap())}
     assert rising["deeplsc: sum-rate rises with n_uavs"] == claims.UNMEASURED  # rises so far; M = 5 missing
     assert rising["deeplsc-cer: sum-rate rises with n_uavs"] == claims.NOT_REPRODUCED  # already falls
     gap = claims.gap_claims(frame, "n_uavs", "2 runs", claims.Bootstrap())
@@ -254,6 +254,43 @@ def test_pattern_claims_fail_on_a_measured_counterexample_before_the_grid_is_com
     ahead = ahead[ahead["n_uavs"] == 2]
     assert [c.verdict for c in claims.gap_claims(ahead, "n_uavs", "", claims.Bootstrap())] == [claims.UNMEASURED]
 
+
+
+def test_a_rise_of_the_means_that_the_runs_do_not_order_is_not_reproduced():
+    """At each M one run sits far below the other, so the mean rises by 1 bps/Hz per step while the runs at
+    consecutive values interleave: P(rise) is ½ on every episode, which the module's rule calls no clear
+    difference. A rise the runs do order is reproduced."""
+    rows = []
+    for n_uavs, spread in zip(claims.GRIDS["n_uavs"], (20.0, 25.0, 30.0, 35.0)):
+        for method, runs in (("deeplsc", (-spread, spread)), ("ac2", (-0.1, 0.1))):
+            for run, offset in enumerate(runs):
+                for episode in range(8):
+                    rows.append({"method": method, "run": run, "episode": episode, "n_uavs": n_uavs,
+                                 "scenario_hash": f"m{n_uavs}", "episode_hash": f"m{n_uavs}e{episode}",
+                                 "status": "ok", "sum_rate": 50.0 + n_uavs + offset + episode})
+    found = {c.claim: c for c in claims.monotone_claims(pd.DataFrame(rows), "n_uavs", "2 runs", claims.Bootstrap())}
+    interleaved = found["deeplsc: sum-rate rises with n_uavs"]
+    assert interleaved.ours.startswith("55.5, 56.5, 57.5, 58.5") and "0.50 [0.50, 0.50]" in interleaved.ours
+    assert interleaved.verdict == claims.NOT_REPRODUCED
+    assert found["ac2: sum-rate rises with n_uavs"].verdict == claims.REPRODUCED
+
+
+def test_deeplsc_ahead_of_cer_by_its_mean_alone_at_one_t_breaks_the_every_point_claim():
+    rows = []
+    for n_slots in claims.GRIDS["n_slots"]:
+        # DeepLSC 30 % ahead by its mean everywhere; at T = 60 its runs straddle CER's, so the lead is unclear there.
+        deeplsc_runs = (-40.0, 100.0) if n_slots == 60 else (29.0, 31.0)
+        for method, runs in (("deeplsc", deeplsc_runs), ("deeplsc-cer", (-1.0, 1.0))):
+            for run, offset in enumerate(runs):
+                for episode in range(8):
+                    rows.append({"method": method, "run": run, "episode": episode, "n_slots": n_slots,
+                                 "scenario_hash": f"t{n_slots}", "episode_hash": f"t{n_slots}e{episode}",
+                                 "status": "ok", "sum_rate": 100.0 + offset + episode})
+    frame = pd.DataFrame(rows)
+    [claim] = claims.every_point_claim(frame, "2 runs", claims.Bootstrap())
+    assert "(unclear) at T=60" in claim.ours and claim.verdict == claims.NOT_REPRODUCED
+    [claim] = claims.every_point_claim(frame[frame["n_slots"] != 60], "2 runs", claims.Bootstrap())
+    assert claim.verdict == claims.UNMEASURED  # clearly ahead at T = 40, 50, 70; T = 60 missing
 
 def synthetic_grid() -> tuple[pd.DataFrame, pd.DataFrame]:
     """Episode rows on two scenarios (M = 2, 3) whose levels are known, and the curves that mark the learners."""
