@@ -8,7 +8,6 @@ when a number leaves its tolerance. ``--update`` rewrites the reference numbers 
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
