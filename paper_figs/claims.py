@@ -5,7 +5,9 @@ measured when the probability of improvement (``lscbench.harness.stats.probabili
 interval that excludes ½. Verdicts:
 
 - ``reproduced``: the measured difference has the paper's direction, and its size is within a factor of 2 of
-  the paper's (for relative claims) or the stated pattern holds at every point (for the others);
+  the paper's (for relative claims) or the stated pattern holds at every point (for the others), each of its
+  differences clearly measured: a rise pairs eval episode i at one grid value with episode i at the next. A gap's
+  growth is the one comparison of means alone, between two ends that must each be clearly ordered;
 - ``direction only``: the paper's direction, clearly measured, but a size outside that factor;
 - ``not reproduced``: the opposite direction, no clear difference, or the pattern fails;
 - ``not yet measured``: the results lack a method or a scenario the claim needs.
@@ -76,10 +78,10 @@ def clearly(episodes: pd.DataFrame, better: str, worse: str, boot: Bootstrap) ->
     """+1 if ``better`` beats ``worse`` clearly, −1 if it clearly loses, 0 if unclear; and P(better > worse)."""
     poi = probability_of_improvement(episodes, better, worse, boot=boot)
     text = f"P({better} > {worse}) = {poi.probability:.2f} [{poi.low:.2f}, {poi.high:.2f}]"
-    return direction(poi), text
+    return improvement_sign(poi), text
 
 
-def direction(poi: Improvement) -> int:
+def improvement_sign(poi: Improvement) -> int:
     """+1 if the 95 % interval of P(X > Y) lies above ½, −1 if below, 0 if it holds ½ (or is NaN)."""
     return 1 if poi.low > 0.5 else -1 if poi.high < 0.5 else 0
 
@@ -250,7 +252,7 @@ def monotone_claims(episodes: pd.DataFrame, field: str, runs: str, boot: Bootstr
         if steps:
             text += "; P(rise) per step " + ", ".join(f"{p.probability:.2f} [{p.low:.2f}, {p.high:.2f}]"
                                                       for p in steps)
-        if any(direction(p) <= 0 for p in steps):  # a fall, or a step the runs cannot tell from none
+        if any(improvement_sign(p) <= 0 for p in steps):  # a fall, or a step the runs cannot tell from none
             verdict = NOT_REPRODUCED
         else:
             verdict = UNMEASURED if means.isna().any() else REPRODUCED
