@@ -232,6 +232,27 @@ def test_committed_references_are_complete():
     for path in files:
         reference = regress.load_reference(path)
         assert set(reference["methods"]) == set(reference["comparison"]["methods"])
-        for kind in ("deterministic", "learning"):
+        for kind in {regress.tolerance_kind(method) for method in reference["comparison"]["methods"]}:
             assert set(reference["tolerances"][kind]) == set(regress.METRICS)
         assert reference["scenario_hash"] == regress.reference_scenario(reference["comparison"]).content_hash()
+
+
+def test_the_nlp_oracle_is_held_to_its_own_tolerances_and_every_other_deterministic_method_to_1e_6(tmp_path):
+    assert [regress.tolerance_kind(m) for m in ("sca", "sca-straight", "straight-zf", "apg-hybrid")] == \
+        ["nlp", "deterministic", "deterministic", "learning"]
+    numbers = {m: 100.0 for m in regress.METRICS}
+    reference = {"comparison": {"methods": ["sca", "sca-straight"]},
+                 "tolerances": {"deterministic": {m: {"rel": 1e-6} for m in regress.METRICS},
+                                "nlp": {m: {"rel": 1e-3} for m in regress.METRICS}},
+                 "methods": {"sca": numbers, "sca-straight": numbers}}
+    moved = {m: 100.01 for m in regress.METRICS}  # 1e-4 relative: IPOPT's drift across CPUs, not the engine's
+    lines = regress.drifts(reference, {"sca": moved, "sca-straight": moved})
+    assert lines and all(line.startswith("sca-straight ") and line.endswith("(deterministic)") for line in lines)
+    assert len(regress.drifts(reference, {"sca": {m: 100.2 for m in regress.METRICS}, "sca-straight": numbers})) \
+        == len(regress.METRICS)
+    path = tmp_path / "no-nlp.json"
+    path.write_text(json.dumps({"comparison": {"scenario": "default", "profile": "smoke", "episodes": 1, "seed": 0,
+                                               "methods": ["sca"]},
+                                "tolerances": {"deterministic": reference["tolerances"]["deterministic"]}}))
+    with pytest.raises(ConfigError, match=r"tolerances\.nlp\.sum_rate_mean must be an object"):
+        regress.load_reference(path, with_numbers=False)

@@ -91,6 +91,9 @@ class Method:
     name: ClassVar[str] = ""
     oracle: ClassVar[bool] = False
     learning: ClassVar[bool] = False
+    nlp: ClassVar[bool] = False
+    """Whether the method's plan passes through the CasADi/IPOPT trajectory NLP. Such numbers repeat exactly on one
+    machine, but across CPUs only to about the NLP's own tolerance, so the regression check holds them to theirs."""
     straight_rule: ClassVar[bool] = True
     """Whether the harness applies the straight-flight rule of system-model §3 to the method's headings."""
     episodes_per_unit: ClassVar[int | None] = None

@@ -203,6 +203,7 @@ class SCAOracle(OracleMethod):
     beams are polished by SDR/SCA."""
 
     name = "sca"
+    nlp = True
     episodes_per_unit = 1
     max_rounds = 8
     rel_improvement = 1e-3
