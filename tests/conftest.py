@@ -6,6 +6,10 @@ from hypothesis import settings
 settings.register_profile("lscbench", derandomize=True, deadline=None, max_examples=60)
 settings.load_profile("lscbench")
 
+SMALL_SMOKE = ["n_antennas=4", "n_uavs=2", "n_slots=20", "uav_speed=20"]
+"""The overrides of the regression reference small-smoke's scenario: missions fit its 20 slots, and the oracle and
+the learners run on it in seconds."""
+
 
 @pytest.fixture
 def rng():

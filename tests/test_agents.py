@@ -33,6 +33,8 @@ from lscbench.model.signal import scale_to_power, sensing_snr, sum_rate
 from lscbench.profiles import Profile
 from solvers.beams import matched_sensing_beam
 
+from conftest import SMALL_SMOKE
+
 
 def small_scenario() -> Scenario:
     """N = 3, M = 3, T = 8: short episodes, fast updates; the speed keeps the boxes reachable."""
@@ -296,17 +298,13 @@ def test_conventional_noise_exploration_misses_missions():
     assert not any(r["mission_ok"] for r in records)
 
 
-SMALL_SMOKE = {"n_antennas": 4, "n_uavs": 2, "n_slots": 20, "uav_speed": 20.0}
-"""The scenario of the regression reference small-smoke: missions fit its 20 slots, and it trains in seconds."""
-
-
 def test_smoke_training_curves_are_deterministic(tmp_path):
     frames = []
     for jobs in (1, 2):
         out = tmp_path / f"jobs{jobs}"
         args = ["--methods", "deeplsc,deeplsc-cer,ac2", "--profile", "smoke", "--episodes", "1",
                 "--jobs", str(jobs), "--out", str(out)]
-        args += [a for field, value in SMALL_SMOKE.items() for a in ("--set", f"{field}={value}")]
+        args += [item for text in SMALL_SMOKE for item in ("--set", text)]
         assert compare.main(args) == 0
         frames.append(pd.read_parquet(out / "curves.parquet"))
     # Everything but the val checkpoints' wall-clock seconds, which time the machine, not the training.
@@ -316,7 +314,7 @@ def test_smoke_training_curves_are_deterministic(tmp_path):
     assert curves.groupby("method")["episode"].apply(list).to_dict() == {
         name: list(range(20)) for name in ("ac2", "deeplsc", "deeplsc-cer")
     }
-    train = make_episodes(Scenario.preset("default").replace(**SMALL_SMOKE), 20, seed=0, split="train")
+    train = make_episodes(Scenario.preset("default").with_overrides(SMALL_SMOKE), 20, seed=0, split="train")
     assert list(curves[curves["method"] == "deeplsc"]["episode_hash"]) == [train.hash(i) for i in range(20)]
     assert curves["mission_ok"].all()
 

@@ -17,7 +17,9 @@ from lscbench import Scenario, compare, methods, regress
 from lscbench.harness.stats import Bootstrap, iqm, iqm_interval, probability_of_improvement
 from lscbench.model.scenario import ConfigError, parse_sweep, sweep_scenarios
 
-SMALL = ["--set", "n_antennas=4", "--set", "n_uavs=2", "--set", "n_slots=20", "--set", "uav_speed=20"]
+from conftest import SMALL_SMOKE
+
+SMALL = [item for text in SMALL_SMOKE for item in ("--set", text)]
 VARYING = ["wall_s", "decide_ms"]  # timing columns: the only ones that may differ between two runs
 
 
@@ -205,7 +207,7 @@ def test_ray_executor_gives_the_local_episodes(tmp_path):
 def test_regress_passes_on_a_rerun_and_names_a_perturbed_number(tmp_path, capsys):
     path = tmp_path / "tiny-smoke.json"
     path.write_text(json.dumps({
-        "comparison": {"scenario": "default", "set": SMALL[1::2], "profile": "smoke", "episodes": 2, "seed": 0,
+        "comparison": {"scenario": "default", "set": SMALL_SMOKE, "profile": "smoke", "episodes": 2, "seed": 0,
                        "methods": ["random", "straight-zf"]},
         "tolerances": {kind: {m: {"rel": 1e-6} for m in regress.METRICS} for kind in ("deterministic", "learning")},
     }))

@@ -15,12 +15,11 @@ from lscbench.methods.model_based import (
 )
 from lscbench.model.signal import sensing_snr
 
+from conftest import SMALL_SMOKE
+
 MODEL_BASED = "random,straight-zf,sca-straight,sca"
-
-
-# The regression reference's small scenario: the oracle solves it in seconds per episode instead of minutes,
-# which keeps CI within its time; the properties below do not depend on the scenario's size.
-SMALL = ["n_antennas=4", "n_uavs=2", "n_slots=20", "uav_speed=20"]
+# The tests run on SMALL_SMOKE, the regression reference's small scenario: the oracle solves it in seconds per
+# episode instead of minutes, which keeps CI within its time; the properties below do not depend on its size.
 
 
 def run_compare(tmp_path, scenario, episodes, methods=MODEL_BASED, overrides=()):
@@ -33,7 +32,7 @@ def run_compare(tmp_path, scenario, episodes, methods=MODEL_BASED, overrides=())
 
 @pytest.fixture(scope="module")
 def default_run(tmp_path_factory):
-    return run_compare(tmp_path_factory.mktemp("default"), "default", 3, overrides=SMALL)
+    return run_compare(tmp_path_factory.mktemp("default"), "default", 3, overrides=SMALL_SMOKE)
 
 
 def test_sca_oracle_meets_every_constraint_and_beats_sca_straight(default_run):
@@ -104,7 +103,7 @@ def test_oracle_avoids_a_target_that_crosses_the_straight_flights():
 
 
 def test_paper_preset_runs_everything_and_reports_sensing_unmet(tmp_path):
-    code, episodes, _, _ = run_compare(tmp_path, "paper", 1, overrides=SMALL)
+    code, episodes, _, _ = run_compare(tmp_path, "paper", 1, overrides=SMALL_SMOKE)
     assert code == 0
     assert set(episodes["status"]) == {"ok"} and set(episodes["method"]) == set(MODEL_BASED.split(","))
     assert not episodes["sensing_ok"].any() and not episodes["feasible"].any()
