@@ -235,16 +235,19 @@ def test_a_rebuild_from_fewer_results_drops_what_they_cannot_support(built, tmp_
     assert len(table4) == 5 and set(table4["verdict"]) == {claims.UNMEASURED}
 
 
+def sweep_rows(field: str, levels: dict) -> pd.DataFrame:
+    """Ok eval rows of a synthetic sweep over ``field``: ``levels`` maps each value to {method: (run 0's level,
+    run 1's, …)}; eval episode e (of 8) adds e to every run's level."""
+    rows = [{"method": method, "run": run, "episode": episode, field: value, "scenario_hash": f"{field}{value}",
+             "episode_hash": f"{field}{value}e{episode}", "status": "ok", "sum_rate": level + episode}
+            for value, by_method in levels.items() for method, runs in by_method.items()
+            for run, level in enumerate(runs) for episode in range(8)]
+    return pd.DataFrame(rows)
+
+
 def test_pattern_claims_fail_on_a_measured_counterexample_before_the_grid_is_complete():
-    rows = []
-    for n_uavs, (a, b) in {2: (10.0, 30.0), 3: (12.0, 20.0), 4: (14.0, 10.0)}.items():  # no M = 5
-        for method, level in (("deeplsc", a), ("deeplsc-cer", b)):
-            for run in range(2):
-                for episode in range(8):
-                    rows.append({"method": method, "run": run, "episode": episode, "n_uavs": n_uavs,
-                                 "scenario_hash": f"m{n_uavs}", "episode_hash": f"m{n_uavs}e{episode}",
-                                 "status": "ok", "sum_rate": level + episode + 0.1 * run})
-    frame = pd.DataFrame(rows)
+    frame = sweep_rows("n_uavs", {n_uavs: {"deeplsc": (a, a + 0.1), "deeplsc-cer": (b, b + 0.1)}
+                                  for n_uavs, (a, b) in {2: (10.0, 30.0), 3: (12.0, 20.0), 4: (14.0, 10.0)}.items()})
     rising = {c.claim: c.verdict for c in claims.monotone_claims(frame, "n_uavs", "2 runs", claims.Bootstrap())}
     assert rising["deeplsc: sum-rate rises with n_uavs"] == claims.UNMEASURED  # rises so far; M = 5 missing
     assert rising["deeplsc-cer: sum-rate rises with n_uavs"] == claims.NOT_REPRODUCED  # already falls
@@ -255,20 +258,14 @@ def test_pattern_claims_fail_on_a_measured_counterexample_before_the_grid_is_com
     assert [c.verdict for c in claims.gap_claims(ahead, "n_uavs", "", claims.Bootstrap())] == [claims.UNMEASURED]
 
 
-
 def test_a_rise_of_the_means_that_the_runs_do_not_order_is_not_reproduced():
     """At each M one run sits far below the other, so the mean rises by 1 bps/Hz per step while the runs at
     consecutive values interleave: P(rise) is ½ on every episode, which the module's rule calls no clear
     difference. A rise the runs do order is reproduced."""
-    rows = []
-    for n_uavs, spread in zip(claims.GRIDS["n_uavs"], (20.0, 25.0, 30.0, 35.0)):
-        for method, runs in (("deeplsc", (-spread, spread)), ("ac2", (-0.1, 0.1))):
-            for run, offset in enumerate(runs):
-                for episode in range(8):
-                    rows.append({"method": method, "run": run, "episode": episode, "n_uavs": n_uavs,
-                                 "scenario_hash": f"m{n_uavs}", "episode_hash": f"m{n_uavs}e{episode}",
-                                 "status": "ok", "sum_rate": 50.0 + n_uavs + offset + episode})
-    found = {c.claim: c for c in claims.monotone_claims(pd.DataFrame(rows), "n_uavs", "2 runs", claims.Bootstrap())}
+    frame = sweep_rows("n_uavs", {n_uavs: {"deeplsc": (50.0 + n_uavs - spread, 50.0 + n_uavs + spread),
+                                           "ac2": (50.0 + n_uavs - 0.1, 50.0 + n_uavs + 0.1)}
+                                  for n_uavs, spread in zip(claims.GRIDS["n_uavs"], (20.0, 25.0, 30.0, 35.0))})
+    found = {c.claim: c for c in claims.monotone_claims(frame, "n_uavs", "2 runs", claims.Bootstrap())}
     interleaved = found["deeplsc: sum-rate rises with n_uavs"]
     assert interleaved.ours.startswith("55.5, 56.5, 57.5, 58.5") and "0.50 [0.50, 0.50]" in interleaved.ours
     assert interleaved.verdict == claims.NOT_REPRODUCED
@@ -276,21 +273,14 @@ def test_a_rise_of_the_means_that_the_runs_do_not_order_is_not_reproduced():
 
 
 def test_deeplsc_ahead_of_cer_by_its_mean_alone_at_one_t_breaks_the_every_point_claim():
-    rows = []
-    for n_slots in claims.GRIDS["n_slots"]:
-        # DeepLSC 30 % ahead by its mean everywhere; at T = 60 its runs straddle CER's, so the lead is unclear there.
-        deeplsc_runs = (-40.0, 100.0) if n_slots == 60 else (29.0, 31.0)
-        for method, runs in (("deeplsc", deeplsc_runs), ("deeplsc-cer", (-1.0, 1.0))):
-            for run, offset in enumerate(runs):
-                for episode in range(8):
-                    rows.append({"method": method, "run": run, "episode": episode, "n_slots": n_slots,
-                                 "scenario_hash": f"t{n_slots}", "episode_hash": f"t{n_slots}e{episode}",
-                                 "status": "ok", "sum_rate": 100.0 + offset + episode})
-    frame = pd.DataFrame(rows)
+    # DeepLSC 30 % ahead by its mean everywhere; at T = 60 its runs straddle CER's, so the lead is unclear there.
+    frame = sweep_rows("n_slots", {n_slots: {"deeplsc": (60.0, 200.0) if n_slots == 60 else (129.0, 131.0),
+                                             "deeplsc-cer": (99.0, 101.0)} for n_slots in claims.GRIDS["n_slots"]})
     [claim] = claims.every_point_claim(frame, "2 runs", claims.Bootstrap())
     assert "(unclear) at T=60" in claim.ours and claim.verdict == claims.NOT_REPRODUCED
     [claim] = claims.every_point_claim(frame[frame["n_slots"] != 60], "2 runs", claims.Bootstrap())
     assert claim.verdict == claims.UNMEASURED  # clearly ahead at T = 40, 50, 70; T = 60 missing
+
 
 def synthetic_grid() -> tuple[pd.DataFrame, pd.DataFrame]:
     """Episode rows on two scenarios (M = 2, 3) whose levels are known, and the curves that mark the learners."""
