@@ -279,7 +279,7 @@ def bench_train_apg(scenario: Scenario, method: str, profile: str) -> list[str]:
     ]
 
 
-DETERMINISTIC = "random,straight-zf,sca-straight,sca"
+DETERMINISTIC = "random,zf-direct,sca-direct,sca"
 
 
 def bench_jobs(scenario_args: list[str], episodes: int, jobs: tuple[int, ...] = (1, 2)) -> list[str]:

@@ -83,11 +83,13 @@ class BatchEnv:
         return self.step_decoded(W, headings)
 
     def step_decoded(
-        self, W: np.ndarray, headings: np.ndarray | None
+        self, W: np.ndarray, headings: np.ndarray | None, next_positions: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, bool, dict[str, Any]]:
         """Step with beamformers W (B, N, M+N) and headings (B, M) rad; ``None`` flies every UAV straight.
 
-        The straight-flight rule overrides headings when ``straight_rule`` is on.
+        The straight-flight rule overrides headings when ``straight_rule`` is on. ``next_positions`` u(t+1)
+        (B, M, 2) m, for a method that flies its own trajectory (methods.md §1), replaces the headings: the UAVs
+        move there, and the record's speed and mission checks judge the move, as they judge an oracle's plan.
         Returns S(t+1) (B, obs_dim), the step rewards (B,), whether the episodes ended, and an info dict.
         The step reward is R(t), or −δ1 for a move that collides, less ``step_sensing_penalty``: with the paper's
         attribution the last step carries −T·δ2·shortfall, so the undiscounted return equals Σ_t r_t of eq. 16.
@@ -96,7 +98,11 @@ class BatchEnv:
         if not 0 <= t < s.n_slots:
             raise RuntimeError("BatchEnv.step called before reset() or after the last slot")
         u, u_end = self.positions[:, t], self.episodes.uav_end
-        if headings is None:
+        if next_positions is not None:
+            move = np.asarray(next_positions, dtype=float) - u
+            headings = np.arctan2(move[..., 1], move[..., 0])
+            straight = np.zeros(u.shape[:-1], dtype=bool)
+        elif headings is None:
             headings = np.zeros(u.shape[:-1])
             straight = np.ones(u.shape[:-1], dtype=bool)
         elif self.straight_rule:
@@ -106,6 +112,8 @@ class BatchEnv:
         rate = sum_rate(self._Hc, W, s.noise_uav_w)
         snr = sensing_snr(self._hs[:, t], W, s.noise_gbs_w, s.sensing_gain_lin)
         new_u, flown = move_uavs(u, u_end, headings, straight, s.uav_speed)
+        if next_positions is not None:
+            new_u = np.asarray(next_positions, dtype=float)
         collided = collision_violations(new_u, s.uav_altitude, self.episodes.target[:, t + 1], s.d_min) > 0
 
         self.W[:, t], self.rate[:, t], self.snr[:, t] = W, rate, snr

@@ -219,7 +219,7 @@ def beyond_paper(results: data.Results, base: Scenario, episodes: pd.DataFrame, 
         written += figures.save(figures.gap_decomposition(gaps), out / "gap_decomposition")
         written += write_table(gaps, out / "gap_decomposition")
     else:
-        skipped.append("gap_decomposition: no scenario of the grid holds sca, sca-straight and a learner")
+        skipped.append("gap_decomposition: no scenario of the grid holds sca, sca-direct and a learner")
     written += write_table(tables.compute_table(grid, results.train_s, data.planned_methods(base)), out / "compute")
     return written
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pandas as pd
 
 from lscbench.episodes import Episodes, make_episodes
-from lscbench.harness.results import TABLES, UNITS
+from lscbench.harness.results import TABLES, UNITS, read_unit_folder
 from lscbench.model.scenario import ConfigError, Scenario, parse_assignment
 
 LEARNERS = ("deeplsc", "deeplsc-cne", "deeplsc-cer", "deeplsc-w", "ac2")
@@ -24,7 +24,7 @@ BEYOND = ("apg", "apg-hybrid", "deeplsc-tuned")
 """The learners of methods.md §9 that the whole grid runs."""
 SB3 = tuple(f"sb3-{a}{s}" for a in ("td3", "sac", "ppo", "recurrentppo") for s in ("", "-shaped"))
 """The SB3 reference learners, run on the base scenario only."""
-MODEL_BASED = ("sca-straight", "sca")
+MODEL_BASED = ("sca-direct", "sca")
 ORACLE = "sca"
 RANDOM = "random"
 HYBRID = "apg-hybrid"
@@ -32,7 +32,7 @@ HYBRID = "apg-hybrid"
 MODEL_GRADIENT = ("apg", HYBRID)
 """Learners trained through the model's own gradients rather than from sampled rewards alone."""
 # sca first: it is the longest unit, so starting it first keeps the pool's workers busy to the end.
-RUN_ORDER = ("sca", "sca-straight", RANDOM, *LEARNERS, *BEYOND)
+RUN_ORDER = ("sca", "sca-direct", RANDOM, *LEARNERS, *BEYOND)
 
 
 @dataclass(frozen=True)
@@ -130,8 +130,7 @@ def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Res
             profiles.add(record["unit"]["profile"]["name"])
             train_s[(scenario_hash, method)] = train_s.get((scenario_hash, method), 0.0) + record["train_s"]
             columns = dict(known[scenario_hash].columns(), scenario_hash=scenario_hash)
-            for name in TABLES:
-                frame = pd.read_parquet(path.parent / f"{name}.parquet")
+            for name, frame in read_unit_folder(path.parent, known[scenario_hash])[0].items():
                 if len(frame):
                     frames[name].append(frame.assign(**columns))
     tables = {name: pd.concat(parts, ignore_index=True).drop_duplicates(KEYS[name], ignore_index=True)

@@ -20,13 +20,13 @@ from paper_figs.data import HYBRID, ORACLE, methods_present  # noqa: E402
 from paper_figs.tables import moving_average  # noqa: E402
 
 LABELS = {"deeplsc": "DeepLSC", "deeplsc-cne": "DeepLSC-CNE", "deeplsc-cer": "DeepLSC-CER",
-          "deeplsc-w": "DeepLSC-w", "ac2": "AC2", "sca-straight": "SCA, straight flight", "sca": "SCA oracle",
+          "deeplsc-w": "DeepLSC-w", "ac2": "AC2", "sca-direct": "SCA, direct flights", "sca": "SCA oracle",
           "apg": "APG", "apg-hybrid": "APG-hybrid", "deeplsc-tuned": "DeepLSC-tuned", "random": "random"}
 # Colour-blind-safe colours (Okabe–Ito), each with its own marker and dash so that greyscale prints separate them.
 STYLES = {
     "deeplsc": ("#0072B2", "o", "-"), "deeplsc-cne": ("#E69F00", "s", "--"), "deeplsc-cer": ("#009E73", "^", "-."),
     "deeplsc-w": ("#CC79A7", "v", (0, (1, 1))), "ac2": ("#D55E00", "D", (0, (5, 1, 1, 1))),
-    "sca-straight": ("#56B4E9", "P", (0, (3, 1, 1, 1, 1, 1))), "sca": ("#000000", "X", "-"),
+    "sca-direct": ("#56B4E9", "P", (0, (3, 1, 1, 1, 1, 1))), "sca": ("#000000", "X", "-"),
     "apg": ("#F0E442", "h", (0, (4, 2))), "apg-hybrid": ("#882255", "*", (0, (2, 1, 2, 3))),
     "deeplsc-tuned": ("#332288", "p", (0, (8, 2))), "random": ("0.55", "x", (0, (1, 3))),
 }
@@ -86,7 +86,7 @@ def learning_curves(curves: pd.DataFrame, reference: dict[str, float]) -> plt.Fi
 def reference_levels(episodes: pd.DataFrame, bound: float) -> dict[str, tuple[float, dict]]:
     """The model-based methods' mean eval sum_rate and the oracle's DPC bound, as horizontal-line specs."""
     levels = {}
-    for method in ("sca-straight", ORACLE):
+    for method in ("sca-direct", ORACLE):
         rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
         if len(rows):
             kw = style(method)
@@ -226,8 +226,8 @@ def rate_against_decision_time(table: pd.DataFrame) -> plt.Figure:
 
 def gap_decomposition(table: pd.DataFrame) -> plt.Figure:
     """Per scenario and pool of learners, a bar from 0 to the oracle's mean sum_rate cut at the best learner's
-    and at ``sca-straight``'s: the beams term and the trajectory term of the gap (a beams term below zero shows
-    as the learner's bar passing ``sca-straight``'s cut); ``apg-hybrid`` as a marker.
+    and at ``sca-direct``'s: the beams term and the trajectory term of the gap (a beams term below zero shows
+    as the learner's bar passing ``sca-direct``'s cut); ``apg-hybrid`` as a marker.
 
     table: ``paper_figs.tables.gap_table`` rows.
     """
@@ -235,10 +235,10 @@ def gap_decomposition(table: pd.DataFrame) -> plt.Figure:
     labels = [f"M={r.n_uavs}, T={r.n_slots}, {r.pool}:\n{LABELS.get(r.best_learner, r.best_learner)}"
               for r in table.itertuples()]
     y = np.arange(len(table))
-    # The beams term last, so that a negative one (the learner past sca-straight) shows over the others.
-    parts = (("trajectories: sca − sca-straight", table["sca_straight"], table["trajectory_gap"], "0.75", ".."),
+    # The beams term last, so that a negative one (the learner past sca-direct) shows over the others.
+    parts = (("trajectories: sca − sca-direct", table["sca_direct"], table["trajectory_gap"], "0.75", ".."),
              ("best learner", np.zeros(len(table)), table["best_learner_rate"], "#0072B2", None),
-             ("beams: sca-straight − best learner", table["best_learner_rate"], table["beams_gap"], "#56B4E9", "//"))
+             ("beams: sca-direct − best learner", table["best_learner_rate"], table["beams_gap"], "#56B4E9", "//"))
     for label, left, width, color, hatch in parts:
         axes.barh(y, width, left=left, color=color, hatch=hatch, edgecolor="black", linewidth=0.6, label=label)
     hybrid = table["apg_hybrid"]

@@ -42,7 +42,7 @@ def versus_table(episodes: pd.DataFrame, slots: pd.DataFrame, field: str | None,
                  train_s: dict[tuple[str, str], float] | None = None) -> pd.DataFrame:
     """The harness summary (``lscbench.harness.stats.summary_table``) per value of ``field`` and method, with the DPC
     bound on the oracle's trajectory and each method's mean sum_rate as a fraction of the oracle's
-    (``of_oracle``), of ``sca-straight``'s (``of_sca_straight``) and of that bound (``of_bound``). ``field`` None:
+    (``of_oracle``), of ``sca-direct``'s (``of_sca_direct``) and of that bound (``of_bound``). ``field`` None:
     one scenario, no leading column. ``train_s`` (per scenario_hash and method, over runs): the training
     seconds column; without it the column is left out."""
     by = [field] if field else []
@@ -55,7 +55,7 @@ def versus_table(episodes: pd.DataFrame, slots: pd.DataFrame, field: str | None,
     hashes = ordered.drop_duplicates(["scenario_hash", "method"])["scenario_hash"].to_numpy()  # summary_table's order
     bound = oracle_bound(slots)
     table["dpc_bound_oracle"] = [bound.get(h, np.nan) for h in hashes]
-    for column, reference in (("of_oracle", f"{ORACLE} (oracle)"), ("of_sca_straight", "sca-straight")):
+    for column, reference in (("of_oracle", f"{ORACLE} (oracle)"), ("of_sca_direct", "sca-direct")):
         level = {h: m for h, label, m in zip(hashes, table["method"], table["sum_rate_mean"]) if label == reference}
         table[column] = [m / level.get(h, np.nan) for h, m in zip(hashes, table["sum_rate_mean"])]
     table["of_bound"] = table["sum_rate_mean"] / table["dpc_bound_oracle"]
@@ -231,9 +231,9 @@ def learners(curves: pd.DataFrame) -> list[str]:
 
 def gap_table(episodes: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
     """The gap decomposition, per scenario (columns n_uavs, n_slots) and pool of learners: the oracle's lead over
-    the pool's best learner (highest mean eval sum_rate) split exactly into beams (``sca-straight`` − best
+    the pool's best learner (highest mean eval sum_rate) split exactly into beams (``sca-direct`` − best
     learner: optimised beams on straight flights against everything the learner learned; negative when learning
-    the flights gains more than the beams lose) and trajectories (``sca`` − ``sca-straight``: what knowing the
+    the flights gains more than the beams lose) and trajectories (``sca`` − ``sca-direct``: what knowing the
     target's path adds to the flights), the beams term's share of the lead (when the oracle leads), and the share
     of the trajectory term that ``apg-hybrid``'s learned headings recover under the engine's beams. The pools:
     every learner, and the model-free ones (no model gradients: ``MODEL_GRADIENT`` left out). Rates are mean eval
@@ -245,9 +245,9 @@ def gap_table(episodes: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (n_uavs, n_slots), levels in means.groupby(level=["n_uavs", "n_slots"]):
         levels = levels.droplevel(["n_uavs", "n_slots"])
-        if ORACLE not in levels or "sca-straight" not in levels:
+        if ORACLE not in levels or "sca-direct" not in levels:
             continue
-        oracle, straight, hybrid = levels[ORACLE], levels["sca-straight"], levels.get(HYBRID, np.nan)
+        oracle, straight, hybrid = levels[ORACLE], levels["sca-direct"], levels.get(HYBRID, np.nan)
         for pool, members in pools.items():
             candidates = levels.reindex([m for m in members if m in levels.index])
             if candidates.empty:
@@ -256,14 +256,14 @@ def gap_table(episodes: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
             total = oracle - candidates[best]
             rows.append({"n_uavs": int(n_uavs), "n_slots": int(n_slots), "pool": pool, "best_learner": best,
                          "best_learner_rate": candidates[best], "learners_compared": len(candidates),
-                         "sca_straight": straight, "apg_hybrid": hybrid, "sca": oracle, "total_gap": total,
+                         "sca_direct": straight, "apg_hybrid": hybrid, "sca": oracle, "total_gap": total,
                          "beams_gap": straight - candidates[best], "trajectory_gap": oracle - straight,
                          # A share of the lead only when there is one: a learner can pass the oracle, which is
                          # a per-slot optimiser, not an optimum (the DPC bound is the ceiling).
                          "beams_share_%": 100.0 * (straight - candidates[best]) / total if total > 0 else np.nan,
                          "hybrid_recovers_%": 100.0 * (hybrid - straight) / (oracle - straight)})
     return pd.DataFrame(rows, columns=["n_uavs", "n_slots", "pool", "best_learner", "best_learner_rate",
-                                       "learners_compared", "sca_straight", "apg_hybrid", "sca", "total_gap",
+                                       "learners_compared", "sca_direct", "apg_hybrid", "sca", "total_gap",
                                        "beams_gap", "trajectory_gap", "beams_share_%", "hybrid_recovers_%"])
 
 
@@ -293,8 +293,8 @@ QUESTIONS = (  # (A, B, what P(A > B) answers), on the base scenario
     ("deeplsc-tuned", "sb3-td3-shaped", "the tuned core against TD3 with all three formulation options"),
     ("sb3-td3-shaped", "sb3-td3", "what the formulation options buy TD3"),
     ("apg", "deeplsc-tuned", "model gradients against sampled rewards, same actor"),
-    ("apg", "sca-straight", "a learned policy against optimised beams on straight flights"),
-    ("apg-hybrid", "sca-straight", "learned headings under the engine's beams against straight flights"),
+    ("apg", "sca-direct", "a learned policy against optimised beams on straight flights"),
+    ("apg-hybrid", "sca-direct", "learned headings under the engine's beams against straight flights"),
     ("sca", "apg-hybrid", "the oracle against the best hybrid"),
 )
 

@@ -287,7 +287,7 @@ def test_missions_hold_under_maximal_exploration_noise(scheme):
     method.agent = agent
     evals = make_episodes(s, 2, seed=5, split="eval")
     for row in range(2):
-        positions, _, _, _ = rollout_causal(method, s, evals, row, method_rng(5, 0, row))
+        positions = rollout_causal(method, s, evals, row, method_rng(5, 0, row)).positions
         assert mission_met(positions, evals.uav_end[row])
 
 

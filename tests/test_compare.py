@@ -69,7 +69,7 @@ BAD_COMMANDS = [
     (["--jobs", "0"], "error: --jobs: must be an integer >= 1"),
     (["--sweep", "n_uavs=2,3", "--set", "n_uavs=2"], "error: --sweep n_uavs: the field is also given with --set"),
     (["--vs", "random"], "error: --vs: expected two different methods A,B"),
-    (["--methods", "random,straight-zf", "--vs", "random,sca"], "error: --vs: 'sca' is not among"),
+    (["--methods", "random,zf-direct", "--vs", "random,sca"], "error: --vs: 'sca' is not among"),
     (["--executor", "dask"], "error: --executor: must be one of local, ray"),
     (["--ray-address", "auto"], "error: --ray-address: only with --executor ray"),
     (["--device", "tpu"], "error: --device: must be cpu, cuda or cuda:N"),

@@ -93,8 +93,8 @@ def test_sweeps_are_a_cross_product_in_order():
 
 def test_a_sweep_shares_the_target_paths_and_labels_every_row(tmp_path):
     out = tmp_path / "r"
-    assert compare.main(["--methods", "random,straight-zf", "--episodes", "2", "--jobs", "1", "--sweep",
-                         "n_uavs=2,3", "--vs", "random,straight-zf", "--out", str(out)]) == 0
+    assert compare.main(["--methods", "random,zf-direct", "--episodes", "2", "--jobs", "1", "--sweep",
+                         "n_uavs=2,3", "--vs", "random,zf-direct", "--out", str(out)]) == 0
     episodes = pd.read_parquet(out / "episodes.parquet")
     assert len(episodes) == 2 * 2 * 2 and episodes.groupby(["n_uavs", "method"]).size().eq(2).all()
     assert episodes.groupby("n_uavs")["scenario_hash"].nunique().eq(1).all()
@@ -107,16 +107,16 @@ def test_a_sweep_shares_the_target_paths_and_labels_every_row(tmp_path):
     np.testing.assert_array_equal(targets[2], targets[3])  # system-model §8: part 0 depends only on the target
     assert "u2_x" in slots.columns and slots.loc[slots["n_uavs"] == 2, "u2_x"].isna().all()
     summary = (out / "summary.md").read_text()
-    assert summary.startswith("| n_uavs | method |") and summary.count("P(random > straight-zf)") == 2
+    assert summary.startswith("| n_uavs | method |") and summary.count("P(random > zf-direct)") == 2
     meta = json.loads((out / "meta.json").read_text())
     assert meta["sweep"] == {"n_uavs": [2, 3]} and [s["n_uavs"] for s in meta["scenarios"]] == [2, 3]
 
 
 # ---- fault isolation and resume ------------------------------------------------------------------------
 def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path):
-    # sca splits its episodes into one unit each (harness §3): 2 scenarios x (random, straight-zf, deeplsc, and
+    # sca splits its episodes into one unit each (harness §3): 2 scenarios x (random, zf-direct, deeplsc, and
     # sca's 2 blocks) = 10 units.
-    args = ["--methods", "random,straight-zf,deeplsc,sca", "--profile", "smoke", "--episodes", "2", "--jobs", "1",
+    args = ["--methods", "random,zf-direct,deeplsc,sca", "--profile", "smoke", "--episodes", "2", "--jobs", "1",
             "--sweep", "sensing_gain_db=72,66", *SMALL]
     reference = tmp_path / "uninterrupted"
     assert compare.main([*args, "--out", str(reference)]) == 0
@@ -182,7 +182,7 @@ def test_a_failing_unit_is_recorded_the_others_go_on_and_resume_retries_it(tmp_p
 
 def test_ray_executor_gives_the_local_episodes(tmp_path):
     ray = pytest.importorskip("ray")  # the lscbench[cluster] extra; CI installs it
-    args = ["--methods", "random,straight-zf,deeplsc,sca", "--profile", "smoke", "--episodes", "2", *SMALL]
+    args = ["--methods", "random,zf-direct,deeplsc,sca", "--profile", "smoke", "--episodes", "2", *SMALL]
     # One worker per CPU gives every local worker one torch thread, as a Ray task has.
     assert compare.main([*args, "--jobs", str(os.cpu_count()), "--out", str(tmp_path / "local")]) == 0
     out = tmp_path / "ray"
@@ -196,7 +196,7 @@ def test_ray_executor_gives_the_local_episodes(tmp_path):
         assert compare.main([*args, "--executor", "ray", "--out", str(out), "--resume"]) == 0
     finally:
         ray.shutdown()
-    # random, straight-zf and sca's two episode blocks were kept; deeplsc ran again.
+    # random, zf-direct and sca's two episode blocks were kept; deeplsc ran again.
     assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 4 and redone.is_dir()
     pd.testing.assert_frame_equal(episodes_of(out), episodes_of(tmp_path / "local"))
     pd.testing.assert_frame_equal(*(pd.read_parquet(folder / "curves.parquet").drop(columns="train_wall_s")
@@ -208,23 +208,23 @@ def test_regress_passes_on_a_rerun_and_names_a_perturbed_number(tmp_path, capsys
     path = tmp_path / "tiny-smoke.json"
     path.write_text(json.dumps({
         "comparison": {"scenario": "default", "set": SMALL_SMOKE, "profile": "smoke", "episodes": 2, "seed": 0,
-                       "methods": ["random", "straight-zf"]},
+                       "methods": ["random", "zf-direct"]},
         "tolerances": {kind: {m: {"rel": 1e-6} for m in regress.METRICS} for kind in ("deterministic", "learning")},
     }))
     with pytest.raises(ConfigError, match="no reference sum_rate_mean, .* for random; run --update"):
         regress.load_reference(path)
     assert regress.main(["--update", "--references", str(tmp_path), "--jobs", "1"]) == 0
     reference = json.loads(path.read_text())
-    assert set(reference["methods"]) == {"random", "straight-zf"}
+    assert set(reference["methods"]) == {"random", "zf-direct"}
     assert regress.main(["--references", str(tmp_path), "--jobs", "1"]) == 0
-    value = reference["methods"]["straight-zf"]["sum_rate_mean"]
-    reference["methods"]["straight-zf"]["sum_rate_mean"] = value * (1 + 1e-5)
+    value = reference["methods"]["zf-direct"]["sum_rate_mean"]
+    reference["methods"]["zf-direct"]["sum_rate_mean"] = value * (1 + 1e-5)
     path.write_text(json.dumps(reference))
     capsys.readouterr()
     assert regress.main(["--references", str(tmp_path), "--jobs", "1"]) == 1
     drift = [line for line in capsys.readouterr().err.splitlines() if "drift:" in line]
     assert len(drift) == 1
-    assert drift[0].startswith(f"regress tiny-smoke.json: drift: straight-zf sum_rate_mean: reference "
+    assert drift[0].startswith(f"regress tiny-smoke.json: drift: zf-direct sum_rate_mean: reference "
                                f"{value * (1 + 1e-5):.10g}, value {value:.10g}, tolerance rel 1e-06")
 
 
@@ -240,17 +240,17 @@ def test_committed_references_are_complete():
 
 
 def test_the_nlp_oracle_is_held_to_its_own_tolerances_and_every_other_deterministic_method_to_1e_6(tmp_path):
-    assert [regress.tolerance_kind(m) for m in ("sca", "sca-straight", "straight-zf", "apg-hybrid")] == \
+    assert [regress.tolerance_kind(m) for m in ("sca", "sca-direct", "zf-direct", "apg-hybrid")] == \
         ["nlp", "deterministic", "deterministic", "learning"]
     numbers = {m: 100.0 for m in regress.METRICS}
-    reference = {"comparison": {"methods": ["sca", "sca-straight"]},
+    reference = {"comparison": {"methods": ["sca", "sca-direct"]},
                  "tolerances": {"deterministic": {m: {"rel": 1e-6} for m in regress.METRICS},
                                 "nlp": {m: {"rel": 1e-3} for m in regress.METRICS}},
-                 "methods": {"sca": numbers, "sca-straight": numbers}}
+                 "methods": {"sca": numbers, "sca-direct": numbers}}
     moved = {m: 100.01 for m in regress.METRICS}  # 1e-4 relative: IPOPT's drift across CPUs, not the engine's
-    lines = regress.drifts(reference, {"sca": moved, "sca-straight": moved})
-    assert lines and all(line.startswith("sca-straight ") and line.endswith("(deterministic)") for line in lines)
-    assert len(regress.drifts(reference, {"sca": {m: 100.2 for m in regress.METRICS}, "sca-straight": numbers})) \
+    lines = regress.drifts(reference, {"sca": moved, "sca-direct": moved})
+    assert lines and all(line.startswith("sca-direct ") and line.endswith("(deterministic)") for line in lines)
+    assert len(regress.drifts(reference, {"sca": {m: 100.2 for m in regress.METRICS}, "sca-direct": numbers})) \
         == len(regress.METRICS)
     path = tmp_path / "no-nlp.json"
     path.write_text(json.dumps({"comparison": {"scenario": "default", "profile": "smoke", "episodes": 1, "seed": 0,

@@ -230,7 +230,8 @@ def test_val_checkpoints_score_the_policy_without_changing_its_training(name, mo
     val = make_episodes(s, learning.VAL_EPISODES, seed=2, split="val")
     rates, sensed = [], []
     for row in range(len(val)):
-        positions, W, _, _ = rollout_causal(scored, s, val, row, method_rng(2, 1, row))
+        done = rollout_causal(scored, s, val, row, method_rng(2, 1, row))
+        positions, W = done.positions, done.W
         record, _ = score_trajectory(s, val, row, positions, W)
         rates.append(record["sum_rate"])
         sensed.append(record["sensing_ok"])

@@ -7,7 +7,8 @@ from lscbench.calibrate import calibrate
 from lscbench.episodes import straight_flight_channels
 from lscbench.methods.base import FitContext
 from lscbench.methods.model_based import (
-    StraightZF,
+    ZFDirect,
+    direct_flight_channels,
     share_intervals,
     smallest_covering,
     smallest_covering_share,
@@ -17,7 +18,7 @@ from lscbench.model.signal import sensing_snr
 
 from conftest import SMALL_SMOKE
 
-MODEL_BASED = "random,straight-zf,sca-straight,sca"
+MODEL_BASED = "random,zf-direct,sca-direct,sca"
 # The tests run on SMALL_SMOKE, the regression reference's small scenario: the oracle solves it in seconds per
 # episode instead of minutes, which keeps CI within its time; the properties below do not depend on its size.
 
@@ -35,11 +36,11 @@ def default_run(tmp_path_factory):
     return run_compare(tmp_path_factory.mktemp("default"), "default", 3, overrides=SMALL_SMOKE)
 
 
-def test_sca_oracle_meets_every_constraint_and_beats_sca_straight(default_run):
+def test_sca_oracle_meets_every_constraint_and_beats_sca_direct(default_run):
     code, episodes, _, out = default_run
     assert code == 0 and set(episodes["status"]) == {"ok"}
     sca = episodes[episodes["method"] == "sca"].set_index("episode")
-    straight = episodes[episodes["method"] == "sca-straight"].set_index("episode")
+    straight = episodes[episodes["method"] == "sca-direct"].set_index("episode")
     assert sca["oracle"].all() and not straight["oracle"].any()
     # The harness computed these from the oracle's positions: speed, end points, collisions, power, sensing.
     assert sca["feasible"].all() and sca["speed_ok"].all() and sca["mission_ok"].all()
@@ -63,15 +64,15 @@ def test_sanity_ordering_of_the_methods(default_run):
     by = {m: g.set_index("episode") for m, g in episodes.groupby("method")}
     mean = {m: g["sum_rate"].mean() for m, g in by.items()}
     # In the mean: a better method of the family earns more.
-    assert mean["random"] < mean["straight-zf"] < mean["sca-straight"] <= mean["sca"]
-    # Per episode where it must hold: the oracle beats a feasible sca-straight (test above), and no beam beats
+    assert mean["random"] < mean["zf-direct"] < mean["sca-direct"] <= mean["sca"]
+    # Per episode where it must hold: the oracle beats a feasible sca-direct (test above), and no beam beats
     # the DPC bound on the oracle's own trajectory.
     sca_slots = slots[(slots["method"] == "sca") & slots["rate"].notna()]
     bound = sca_slots.groupby("episode")["bound"].sum()
     assert np.all(by["sca"]["sum_rate"] <= bound.loc[by["sca"].index] * (1 + 1e-6))
 
 
-def test_straight_zf_senses_in_the_null_space_of_the_uavs():
+def test_zf_direct_senses_in_the_null_space_of_the_uavs():
     s = Scenario.preset("default")
     episodes = make_episodes(s, 2, seed=0, split="train")
     Hc, hs = straight_flight_channels(s, episodes)
@@ -110,12 +111,12 @@ def test_paper_preset_runs_everything_and_reports_sensing_unmet(tmp_path):
     assert (episodes["sensing_snr_db"] < -60).all()
 
 
-def test_straight_zf_share_covers_the_most_train_episodes_with_the_least_power():
+def test_zf_direct_share_covers_the_most_train_episodes_with_the_least_power():
     s = Scenario.preset("default").replace(n_uavs=1)  # one UAV: the requirement is met in most episodes
-    method = StraightZF()
+    method = ZFDirect()
     method.fit(s, FitContext(run=0, seed=0, training_episodes=40))
     episodes = make_episodes(s, 40, seed=0, split="train")
-    Hc, hs = straight_flight_channels(s, episodes)
+    Hc, hs = direct_flight_channels(s, episodes)
 
     def covered(share):
         snr = sensing_snr(hs, zf_share_beams(Hc, hs, s, share), s.noise_gbs_w, s.sensing_gain_lin)

@@ -22,7 +22,7 @@ SMALL = ["n_antennas=4", "n_uavs=2", "n_slots=12", "uav_speed=30"]
 # The paper's grids shrunk to what a test affords; as in data.PLAN, the base scenario has its own folder and the
 # sweeps leave it out. apg stands for the learners beyond the paper (apg-hybrid and deeplsc-tuned cost more, and
 # deeplsc-tuned has no tuned file for this scenario).
-SMOKE_METHODS = ("sca", "sca-straight", "random", *data.LEARNERS, "apg")
+SMOKE_METHODS = ("sca", "sca-direct", "random", *data.LEARNERS, "apg")
 SMOKE_PLAN = (data.Comparison("default", None, (), SMOKE_METHODS),
               data.Comparison("vs-n_uavs", "n_uavs", (3,), SMOKE_METHODS),
               data.Comparison("vs-n_slots", "n_slots", (16,), SMOKE_METHODS))
@@ -284,12 +284,12 @@ def test_deeplsc_ahead_of_cer_by_its_mean_alone_at_one_t_breaks_the_every_point_
 
 def synthetic_grid() -> tuple[pd.DataFrame, pd.DataFrame]:
     """Episode rows on two scenarios (M = 2, 3) whose levels are known, and the curves that mark the learners."""
-    levels = {"random": 10.0, "sca": 110.0, "sca-straight": 80.0, "apg": 95.0, "apg-hybrid": 100.0,
+    levels = {"random": 10.0, "sca": 110.0, "sca-direct": 80.0, "apg": 95.0, "apg-hybrid": 100.0,
               "deeplsc": 30.0, "ac2": 60.0}
     rows = []
     for n_uavs in (2, 3):
         for method, level in levels.items():
-            for run in range(1 if method in ("random", "sca", "sca-straight") else 2):
+            for run in range(1 if method in ("random", "sca", "sca-direct") else 2):
                 for episode in range(4):
                     rows.append({"method": method, "run": run, "episode": episode, "n_uavs": n_uavs, "n_slots": 40,
                                  "scenario_hash": f"m{n_uavs}", "status": "ok", "decide_ms": 1.0 + episode,
@@ -364,10 +364,10 @@ def test_the_pairwise_questions_report_both_means_and_the_probability_of_improve
     base = episodes[episodes["scenario_hash"] == "m2"].assign(episode_hash=lambda f: "e" + f["episode"].astype(str))
     table = tables.question_table(base, claims.Bootstrap())
     # Of the questions, only those whose two methods ran.
-    assert list(zip(table["a"], table["b"])) == [("apg", "sca-straight"), ("apg-hybrid", "sca-straight"),
+    assert list(zip(table["a"], table["b"])) == [("apg", "sca-direct"), ("apg-hybrid", "sca-direct"),
                                                  ("sca", "apg-hybrid")]
     row = table.iloc[0]
     assert row["sum_rate_a"] == pytest.approx(95.0) and row["ratio"] == pytest.approx(95.0 / 80.0)
-    # On every episode both of apg's runs beat sca-straight's one (95 + 4 (e − 1.5) against 80 + 4 (e − 1.5)).
-    expected = claims.probability_of_improvement(base, "apg", "sca-straight").probability
+    # On every episode both of apg's runs beat sca-direct's one (95 + 4 (e − 1.5) against 80 + 4 (e − 1.5)).
+    expected = claims.probability_of_improvement(base, "apg", "sca-direct").probability
     assert row["p_a_beats_b"] == pytest.approx(expected) and row["p_a_beats_b"] == pytest.approx(1.0)

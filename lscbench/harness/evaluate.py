@@ -125,14 +125,22 @@ def solver_warnings(statuses: list[str | None]) -> int:
     return sum(status is not None and status not in QUIET_STATUSES for status in statuses)
 
 
+@dataclass
+class Rollout:
+    """What a method did in one episode: positions (T+1, M, 2) m, W (T, N, M+N), the mean milliseconds per slot
+    decision, each slot's solver status (None for methods without a solver) and the method's own record fields."""
+
+    positions: np.ndarray
+    W: np.ndarray
+    decide_ms: float
+    statuses: list[str | None]
+    record_fields: dict[str, Any]
+
+
 def rollout_causal(
     method: CausalMethod, scenario: Scenario, episodes: Episodes, row: int, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray, float, list[str | None]]:
-    """Drive a causal method through one episode with the shared dynamics.
-
-    Returns positions (T+1, M, 2), W (T, N, M+N), the mean milliseconds per slot decision and each slot's solver
-    status (None for methods without a solver).
-    """
+) -> Rollout:
+    """Drive a causal method through one episode with the shared dynamics."""
     env = BatchEnv(scenario, episodes.select([row]), straight_rule=method.straight_rule)
     env.reset()
     policy = method.start_episode(scenario, Mission(episodes.uav_start[row], episodes.uav_end[row]), rng)
@@ -144,16 +152,19 @@ def rollout_causal(
         decide_s += time.perf_counter() - tic
         statuses.append(decision.solver_status)
         W = _checked_array("W", decision.W, (scenario.n_antennas, scenario.n_uavs + scenario.n_antennas))
-        headings = decision.headings
+        headings, moved = decision.headings, decision.next_positions
         if headings is not None:
             headings = _checked_array("headings", headings, (scenario.n_uavs,))[None]
-        env.step_decoded(W[None], headings)
-    return env.positions[0], env.W[0], 1e3 * decide_s / scenario.n_slots, statuses
+        if moved is not None:
+            moved = _checked_array("next_positions", moved, (scenario.n_uavs, 2))[None]
+        env.step_decoded(W[None], headings, moved)
+    fields = policy.record_fields() if hasattr(policy, "record_fields") else {}
+    return Rollout(env.positions[0], env.W[0], 1e3 * decide_s / scenario.n_slots, statuses, fields)
 
 
 def rollout_oracle(
     method: OracleMethod, scenario: Scenario, episodes: Episodes, row: int, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray, float, list[str | None]]:
+) -> Rollout:
     """Ask the oracle for its plan of one episode; the decision time is the planning time per slot."""
     s = scenario
     tic = time.perf_counter()
@@ -166,7 +177,7 @@ def rollout_oracle(
     statuses = list(plan.solver_status) if plan.solver_status is not None else [None] * s.n_slots
     if len(statuses) != s.n_slots:
         raise ValueError(f"method returned {len(statuses)} solver statuses, expected {s.n_slots}")
-    return positions, W, 1e3 * elapsed / s.n_slots, statuses
+    return Rollout(positions, W, 1e3 * elapsed / s.n_slots, statuses, dict(plan.record_fields))
 
 
 def _checked_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -260,10 +271,14 @@ def run_unit(
                 raise RuntimeError("fit failed; see the unit's fit error")
             rng = method_rng(unit.seed, unit.run, int(episodes.index[row]))
             rollout = rollout_oracle if isinstance(method, OracleMethod) else rollout_causal
-            positions, W, decide_ms, statuses = rollout(method, s, episodes, row, rng)
-            record, per_slot = score_trajectory(s, episodes, row, positions, W)
-            record["solver_warnings"] = solver_warnings(statuses)
-            result.slots.extend(slot_rows(keys, positions, episodes.target[row], per_slot, statuses))
+            done = rollout(method, s, episodes, row, rng)
+            record, per_slot = score_trajectory(s, episodes, row, done.positions, done.W)
+            clash = sorted(set(done.record_fields) & set(record))
+            if clash:
+                raise ValueError(f"method's own record fields {clash} would replace the harness's")
+            record.update(done.record_fields, solver_warnings=solver_warnings(done.statuses))
+            decide_ms = done.decide_ms
+            result.slots.extend(slot_rows(keys, done.positions, episodes.target[row], per_slot, done.statuses))
             status = "ok"
         except Exception:
             if fit_error is None:
@@ -285,5 +300,6 @@ def failed_record() -> dict[str, Any]:
     return {
         "sum_rate": nan, "mean_rate": nan, "sensing_snr_db": nan, "min_slot_snr_db": nan, "bf_efficiency": nan,
         "mission_ok": False, "n_collisions": -1, "power_ok": False, "speed_ok": False,
-        "sensing_ok": False, "feasible": False, "solver_warnings": 0,
+        "sensing_ok": False, "feasible": False, "feasible_sum_rate": nan, "min_uav_distance_m": nan,
+        "min_target_distance_m": nan, "solver_warnings": 0,
     }

@@ -20,9 +20,12 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from lscbench.harness.evaluate import Unit, UnitResult
+from lscbench.model.record import closest_approaches, feasible_score
+from lscbench.model.scenario import Scenario
 from lscbench.files import atomic_write, write_json, write_text  # noqa: F401  (the harness writes through here)
 
 UNITS = "units"
@@ -74,8 +77,41 @@ def read_unit(out: Path, unit: Unit) -> tuple[dict[str, pd.DataFrame], dict[str,
     folder = unit_dir(out, unit)
     if not (folder / "unit.json").is_file():
         return None
-    record = json.loads((folder / "unit.json").read_text())
-    return {name: pd.read_parquet(folder / f"{name}.parquet") for name in TABLES}, record
+    return read_unit_folder(folder, unit.scenario)
+
+
+def read_unit_folder(folder: Path, scenario: Scenario) -> tuple[dict[str, pd.DataFrame], dict[str, Any]]:
+    """The tables and ``unit.json`` record of the unit stored in ``folder``, a unit of ``scenario``, with the
+    record columns that units stored before those columns existed lack (``complete_episodes``)."""
+    record = json.loads((Path(folder) / "unit.json").read_text())
+    tables = {name: pd.read_parquet(Path(folder) / f"{name}.parquet") for name in TABLES}
+    tables["episodes"] = complete_episodes(tables["episodes"], tables["slots"], scenario)
+    return tables, record
+
+
+def complete_episodes(episodes: pd.DataFrame, slots: pd.DataFrame, scenario: Scenario) -> pd.DataFrame:
+    """Re-score stored episode rows that lack ``feasible_sum_rate`` or the closest approaches, from their own
+    record (sum_rate, feasible) and their recorded positions (slots.parquet), by the functions that score new
+    records (``lscbench.model.record``). Rows that have them are returned unchanged."""
+    if not len(episodes):
+        return episodes
+    episodes = episodes.copy()
+    if "feasible_sum_rate" not in episodes:
+        episodes["feasible_sum_rate"] = feasible_score(episodes["sum_rate"], episodes["feasible"])
+    if "min_uav_distance_m" not in episodes:
+        keys = ["run", "episode"]
+        found: dict[tuple[int, int], dict[str, float]] = {}
+        M = scenario.n_uavs
+        for key, rows in slots.groupby(keys):
+            rows = rows.sort_values("slot")
+            positions = np.stack([rows[[f"u{m}_x", f"u{m}_y"]].to_numpy(float) for m in range(M)], axis=1)
+            target = rows[["target_x", "target_y", "target_z"]].to_numpy(float)
+            closest = closest_approaches(positions[None], scenario.uav_altitude, target[None])
+            found[key] = {name: float(value[0]) for name, value in closest.items()}
+        for name in ("min_uav_distance_m", "min_target_distance_m"):
+            episodes[name] = [found.get(key, {}).get(name, float("nan"))
+                              for key in zip(episodes["run"], episodes["episode"])]
+    return episodes
 
 
 def remove_partial_units(out: Path) -> list[Path]:

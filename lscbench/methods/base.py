@@ -8,7 +8,7 @@ dynamics and scores the result itself: no method reports its own score.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, ClassVar, Protocol
 
@@ -44,6 +44,9 @@ class Decision:
     headings: np.ndarray | None = None
     solver_status: str | None = None
     """What the method's solver said of this slot (``optimal``, ``optimal_inaccurate``, …), if it has one."""
+    next_positions: np.ndarray | None = None
+    """u(t+1) (M, 2) m, for a method that flies its own trajectory instead of headings (methods.md §1); each
+    move must be at most v, and the record's speed and mission checks judge it as they judge an oracle's plan."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +57,8 @@ class Plan:
     W: np.ndarray
     solver_status: list[str] | None = None
     """Per slot, what the method's solver said (``optimal``, ``optimal_inaccurate``, …), if it has one."""
+    record_fields: dict[str, Any] = field(default_factory=dict)
+    """Fields of the method's own (system-model §7) that the harness adds to the episode's record."""
 
 
 @dataclass(frozen=True)
@@ -80,7 +85,11 @@ class FitContext:
 
 
 class EpisodePolicy(Protocol):
-    """A causal method's decision maker for one episode; it may keep state across the episode's slots."""
+    """A causal method's decision maker for one episode; it may keep state across the episode's slots.
+
+    A policy may also have ``record_fields() -> dict``: fields of the method's own (system-model §7) that the
+    harness adds to the episode's record once the episode is played, e.g. whether its planned flights were found.
+    """
 
     def decide(self, state: SlotState) -> Decision: ...
 

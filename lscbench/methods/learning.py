@@ -16,7 +16,7 @@ from lscbench.agents.config import SCHEMES, AgentConfig
 from lscbench.agents.tuned import load_tuned
 from lscbench.episodes import make_episodes
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
-from lscbench.methods.model_based import EngineBeams, fit_lambda, fit_straight_lambda, per_slot_target
+from lscbench.methods.model_based import EngineBeams, fit_lambda, fit_train_lambda, per_slot_target
 from lscbench.methods.registry import register
 from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.scenario import Scenario
@@ -144,15 +144,15 @@ class HybridPolicy:
 
     def decide(self, state: SlotState) -> Decision:
         _, headings = self.greedy.act(state.t, state.Hc, state.hs, state.positions)
-        decision = self.beams.decide(state)
-        return Decision(decision.W, headings, solver_status=decision.solver_status)
+        W, status = self.beams.beams(state)
+        return Decision(W, headings, solver_status=status)
 
 
 class APGHybrid(LearningMethod):
     """``apg-hybrid`` (methods.md §9): headings learned as ``apg``'s; beams from the per-slot engine (unpolished in
     training, for speed; polished at evaluation).
 
-    The engine's λ is fitted as ``sca-straight``'s is, against Γ_min raised by the config's ``snr_margin_db``:
+    The engine's λ is fitted as ``sca-direct``'s is, against Γ_min raised by the config's ``snr_margin_db``:
     learned flights vary more between episodes than straight ones, and the margin keeps the 95 % train coverage
     from turning into fewer met eval episodes. Training uses the λ of straight flights; better channels draw the
     engine's power away from sensing, so the evaluation λ is fitted afresh, the same way, on the learned flights
@@ -171,7 +171,7 @@ class APGHybrid(LearningMethod):
 
         c = self.config()
         design = c.design(scenario)
-        self.training_lam, _ = fit_straight_lambda(design, context)
+        self.training_lam, _ = fit_train_lambda(design, context)
         records = self.train(scenario, context, engine_beamformer(design, self.training_lam))
         episodes = make_episodes(scenario, context.fit_episodes, seed=context.seed, split="train")
         with torch.no_grad():

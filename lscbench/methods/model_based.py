@@ -1,6 +1,7 @@
-"""Model-based methods (methods.md §2–§3): ``straight-zf``, ``sca-straight`` (causal) and ``sca`` (oracle).
+"""Model-based methods (methods.md §2–§3): ``zf-direct``, ``sca-direct`` (causal) and ``sca`` (oracle).
 
-They wrap the optimisers of ``solvers/``. Fits on the train split use straight flights, as the methods fly.
+They wrap the optimisers of ``solvers/``. The causal references fly the direct flights of ``solvers.direct_flights``
+(computed from the mission alone), and fit on the train split's direct flights, as they fly.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from lscbench.model.mobility import straight_flight_path
 from lscbench.model.scenario import Scenario
 from lscbench.model.signal import sensing_snr, sum_rate
 from solvers.beams import rzf_beams
+from solvers.direct_flights import direct_flight_paths, direct_flights
 from solvers.engine import solve_slots
 from solvers.lambda_fit import EpisodeBeams, beamform, least_slack_lambdas
 
@@ -84,11 +86,35 @@ def zf_share_beams(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario, share: fl
     return np.concatenate([np.sqrt(1.0 - share) * Wc, np.sqrt(share) * Ws], axis=-1)
 
 
-@register
-class StraightZF(CausalMethod):
-    """Straight flights, RZF beams, and a matched sensing beam with a fixed power share ρ fitted on train."""
+def direct_flight_channels(scenario: Scenario, episodes: Episodes) -> tuple[np.ndarray, np.ndarray]:
+    """Channels of the direct flights (methods.md §2): H_c (n, T, N, M) and h_s (n, T, N) for slots 0 … T−1."""
+    s = scenario
+    positions, _ = direct_flight_paths(episodes.uav_start, episodes.uav_end, s)
+    return uav_channels(positions[:, :-1], s), channel_vector(episodes.target[:, :-1], s)
 
-    name = "straight-zf"
+
+class DirectFlight:
+    """A causal reference's policy for one episode: the mission's direct flights, with beams from ``beams``
+    (a callable of the slot's state). The record gains ``direct_flights_found``: False where no collision-free
+    path was found and the flights fly the candidate with the fewest UAV–UAV violations."""
+
+    def __init__(self, scenario: Scenario, mission: Mission, beams) -> None:
+        self.flights = direct_flights(mission.uav_start, mission.uav_end, scenario)
+        self.beams = beams
+
+    def decide(self, state: SlotState) -> Decision:
+        W, status = self.beams(state)
+        return Decision(W, None, solver_status=status, next_positions=self.flights.positions[state.t + 1])
+
+    def record_fields(self) -> dict:
+        return {"direct_flights_found": self.flights.found}
+
+
+@register
+class ZFDirect(CausalMethod):
+    """Direct flights, RZF beams, and a matched sensing beam with a fixed power share ρ fitted on train."""
+
+    name = "zf-direct"
 
     def __init__(self) -> None:
         self.share = 0.0
@@ -96,7 +122,7 @@ class StraightZF(CausalMethod):
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         s = scenario
         episodes = make_episodes(s, context.training_episodes, seed=context.seed, split="train")
-        Hc, hs = straight_flight_channels(s, episodes)
+        Hc, hs = direct_flight_channels(s, episodes)
         # SNR is linear in ρ: SNR(ρ) = (1−ρ)·a + ρ·b, per slot. The null-space beam of methods.md §2 can sense
         # less than the communication beams leak (b < a: the target lies nearly in the UAVs' span), so SNR may
         # fall with ρ and "the smallest share that meets it" is no threshold: each episode meets the requirement
@@ -111,16 +137,9 @@ class StraightZF(CausalMethod):
     def fitted_parameters(self) -> dict:
         return {"sensing_share": self.share}
 
-    def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator):
-        return _ZFPolicy(scenario, self.share)
-
-
-class _ZFPolicy:
-    def __init__(self, scenario: Scenario, share: float) -> None:
-        self.scenario, self.share = scenario, share
-
-    def decide(self, state: SlotState) -> Decision:
-        return Decision(zf_share_beams(state.Hc, state.hs, self.scenario, self.share), None)
+    def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> DirectFlight:
+        return DirectFlight(scenario, mission, lambda state: (
+            zf_share_beams(state.Hc, state.hs, scenario, self.share), None))
 
 
 def per_slot_target(scenario: Scenario) -> float | None:
@@ -149,12 +168,14 @@ def fit_lambda(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario) -> tuple[floa
     return smallest_covering(np.where(met, beams.lam, np.inf)), [str(r) for r in beams.regime]
 
 
-def fit_straight_lambda(scenario: Scenario, context: FitContext) -> tuple[float, list[str]]:
-    """``fit_lambda`` on straight flights of ``fit_episodes`` train episodes."""
+def fit_train_lambda(scenario: Scenario, context: FitContext, channels=straight_flight_channels
+                     ) -> tuple[float, list[str]]:
+    """``fit_lambda`` on the flights that ``channels`` (straight by default) gives ``fit_episodes`` train
+    episodes."""
     if per_slot_target(scenario) is not None:
         return 0.0, []
     episodes = make_episodes(scenario, context.fit_episodes, seed=context.seed, split="train")
-    return fit_lambda(*straight_flight_channels(scenario, episodes), scenario)
+    return fit_lambda(*channels(scenario, episodes), scenario)
 
 
 class EngineBeams:
@@ -163,36 +184,38 @@ class EngineBeams:
     def __init__(self, scenario: Scenario, lam: float) -> None:
         self.scenario, self.lam = scenario, lam
 
-    def decide(self, state: SlotState) -> Decision:
+    def beams(self, state: SlotState) -> tuple[np.ndarray, str]:
+        """The slot's polished W (N, M+N) and the polish's solver status."""
         s = self.scenario
         from solvers.sca import polish  # cvxpy loads where a method needs it
 
         Hc, hs = state.Hc[None], state.hs[None]
         fast = solve_slots(Hc, hs, s, lam=self.lam, snr_target=per_slot_target(s))
         polished = polish(Hc, hs, fast.W, s)
-        return Decision(polished.W[0], None, solver_status=polished.status[0])
+        return polished.W[0], polished.status[0]
 
 
 @register
-class SCAStraight(CausalMethod):
-    """Straight flights and per-slot beams at one λ, fitted on train as the smallest λ that meets the average
-    requirement in 95 % of train episodes; each slot's beams come from the engine, polished by SDR/SCA."""
+class SCADirect(CausalMethod):
+    """Direct flights and per-slot beams at one λ, fitted on the train split's direct flights as the smallest λ
+    that meets the average requirement in 95 % of train episodes; each slot's beams come from the engine,
+    polished by SDR/SCA."""
 
-    name = "sca-straight"
+    name = "sca-direct"
 
     def __init__(self) -> None:
         self.lam = 0.0
         self.regimes: list[str] = []
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
-        self.lam, self.regimes = fit_straight_lambda(scenario, context)
+        self.lam, self.regimes = fit_train_lambda(scenario, context, direct_flight_channels)
         return []
 
     def fitted_parameters(self) -> dict:
         return {"lambda": self.lam, "fit_episodes": len(self.regimes), "train_regimes": self.regimes}
 
-    def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator):
-        return EngineBeams(scenario, self.lam)
+    def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> DirectFlight:
+        return DirectFlight(scenario, mission, EngineBeams(scenario, self.lam).beams)
 
 
 @register

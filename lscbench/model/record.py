@@ -10,9 +10,34 @@ from typing import Any
 import numpy as np
 
 from lscbench.model.channel import channel_vector, uav_channels
-from lscbench.model.constraints import collision_violations, mission_met, power_met, sensing_met, speed_met
+from lscbench.model.constraints import (
+    collision_violations,
+    mission_met,
+    pairwise_uav_distances,
+    power_met,
+    sensing_met,
+    speed_met,
+    target_distances,
+)
 from lscbench.model.scenario import Scenario, linear_to_db
 from lscbench.model.signal import sensing_snr, sum_rate, total_power
+
+
+def feasible_score(sum_rate, feasible):
+    """The feasible sum-rate (harness §1): sum_rate where the episode meets every constraint, 0 where it does not
+    (a plan that breaks one has no value); NaN stays NaN (a failed episode). (...), bool (...) → (...)."""
+    sum_rate = np.asarray(sum_rate, dtype=float)
+    return np.where(np.isnan(sum_rate) | np.asarray(feasible, dtype=bool), sum_rate, 0.0)
+
+
+def closest_approaches(positions: np.ndarray, altitude: float, target: np.ndarray) -> dict[str, np.ndarray]:
+    """The smallest 3-D distance over t = 0 … T between two UAVs (``min_uav_distance_m``; inf for one UAV) and
+    between a UAV and the target (``min_target_distance_m``): positions (E, T+1, M, 2), target (E, T+1, 3) m →
+    two arrays (E,) m."""
+    M = positions.shape[-2]
+    between = pairwise_uav_distances(positions, altitude) + np.where(np.eye(M, dtype=bool), np.inf, 0.0)
+    return {"min_uav_distance_m": np.min(between, axis=(-3, -2, -1)),
+            "min_target_distance_m": np.min(target_distances(positions, altitude, target), axis=(-2, -1))}
 
 
 def episode_records(
@@ -22,7 +47,8 @@ def episode_records(
 
     positions: u(0 … T) (E, T+1, M, 2) m; W: (E, T, N, M+N) complex; target: q(0 … T) (E, T+1, 3) m;
     uav_end: (E, M, 2) m. Returns one record per episode and ``rate`` (bps/Hz), ``snr`` (linear) and
-    ``power`` (W), each (E, T).
+    ``power`` (W), each (E, T). Beyond §7's fields a record holds ``feasible_sum_rate`` (``feasible_score``) and
+    the closest approaches (``closest_approaches``).
     """
     s = scenario
     rate = sum_rate(uav_channels(positions[:, :-1], s), W, s.noise_uav_w)
@@ -40,6 +66,8 @@ def episode_records(
     }
     columns["feasible"] = (columns["mission_ok"] & (columns["n_collisions"] == 0) & columns["power_ok"]
                            & columns["speed_ok"] & columns["sensing_ok"])
+    columns["feasible_sum_rate"] = feasible_score(columns["sum_rate"], columns["feasible"])
+    columns.update(closest_approaches(positions, s.uav_altitude, target))
     kinds = {key: bool if value.dtype == bool else int if value.dtype.kind in "iu" else float
              for key, value in columns.items()}
     records = [{key: kinds[key](value[e]) for key, value in columns.items()} for e in range(len(positions))]
