@@ -8,6 +8,7 @@ import dataclasses
 import importlib.util
 import os
 import sys
+import textwrap
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -32,6 +33,7 @@ from lscbench.harness.results import (
     read_unit,
     remove_partial_units,
     write_json,
+    write_csv,
     write_parquet,
     write_text,
     write_unit,
@@ -45,9 +47,19 @@ from lscbench.model.scenario import (
     parse_sweep,
     sweep_scenarios,
 )
-from lscbench.harness.stats import Bootstrap, probability_of_improvement, summary_table, to_markdown
+from lscbench.harness.stats import (
+    HEADLINE,
+    Bootstrap,
+    probability_of_improvement,
+    summary_table,
+    terminal_table,
+    to_markdown,
+)
 
 DEFAULT_METHODS = "deeplsc,sca,ac2"  # harness §1
+SCORING_NOTE = ("Scores are feasible sum-rates (harness §1): an episode's sum_rate (bps/Hz over its slots) where it "
+                "meets every constraint (mission, sensing, D_min, power, speed), 0 where it breaks one; 'raw' is the "
+                "mean sum_rate whatever it broke.")
 EXECUTORS = ("local", "ray")  # harness §3
 MOVING_AVERAGE = 200  # training episodes in the moving averages of the progress display (methods.md §6)
 
@@ -82,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default=None, help="results directory (default: results/<timestamp>)")
     parser.add_argument("--resume", action="store_true", help="skip the units already finished in --out")
     parser.add_argument("--vs", action="append", default=[], metavar="A,B",
-                        help="print the probability of improvement P(A > B) in sum_rate (repeatable)")
+                        help="print the probability of improvement P(A > B) in feasible sum-rate (repeatable)")
     parser.add_argument("--save-agents", action="store_true",
                         help="write each trained agent to OUT/agents/<method>-run<run>-<scenario_hash>/")
     return parser
@@ -229,14 +241,14 @@ def assemble(out: Path, units: list[Unit]) -> tuple[dict[str, pd.DataFrame], dic
 
 
 def versus_lines(episodes: pd.DataFrame, comparison: Comparison, boot: Bootstrap) -> list[str]:
-    """One line per --vs pair and scenario: P(A > B) in sum_rate with its interval."""
+    """One line per --vs pair and scenario: P(A > B) in feasible sum-rate with its interval."""
     lines = []
     for scenario in comparison.scenarios:
         rows = episodes[episodes["scenario_hash"] == scenario.content_hash()]
         where = ", ".join(f"{name}={rows[name].iloc[0]}" for name in comparison.swept) if len(rows) else ""
         for a, b in comparison.versus:
             p = probability_of_improvement(rows, a, b, boot=boot)
-            lines.append(f"P({a} > {b}) in sum_rate = {p.probability:.3f}  [{p.low:.3f}, {p.high:.3f}] over "
+            lines.append(f"P({a} > {b}) in {HEADLINE} = {p.probability:.3f}  [{p.low:.3f}, {p.high:.3f}] over "
                          f"{p.episodes} eval episodes" + (f"  ({where})" if where else ""))
     return lines
 
@@ -278,14 +290,14 @@ def main(argv: list[str] | None = None) -> int:
     episodes = tables["episodes"]
     check_identical_episodes(episodes)
     boot = Bootstrap()
-    summary = to_markdown(summary_table(episodes, train_s, comparison.swept, boot))
-    summary += "\n" + boot.describe() + ".\n"
+    table = summary_table(episodes, train_s, comparison.swept, boot)
+    notes = "\n" + textwrap.fill(SCORING_NOTE, 120) + "\n" + textwrap.fill(boot.describe() + ".", 120) + "\n"
     lines = versus_lines(episodes, comparison, boot)
     if lines:
-        summary += "\n" + "\n".join(lines) + "\n"
+        notes += "\n" + "\n".join(lines) + "\n"
     wall_s = (datetime.now(timezone.utc) - started).total_seconds()
-    summary += f"\nwall time: {wall_s / 60:.1f} min ({wall_s:.0f} s) on {os.cpu_count()} CPUs, --jobs {args.jobs}"
-    summary += f", {len(todo)} of {len(units)} units run here.\n"
+    notes += f"\nwall time: {wall_s / 60:.1f} min ({wall_s:.0f} s) on {os.cpu_count()} CPUs, --jobs {args.jobs}"
+    notes += f", {len(todo)} of {len(units)} units run here.\n"
 
     for name, frame in tables.items():
         if len(frame):
@@ -314,8 +326,9 @@ def main(argv: list[str] | None = None) -> int:
             "errors": errors,
         },
     )
-    write_text(out / "summary.md", summary)
-    print(summary, end="")
+    write_text(out / "summary.md", to_markdown(table) + notes)
+    write_csv(out / "summary.csv", table)
+    print(terminal_table(table, comparison.swept) + notes, end="")
     print(f"results: {out}")
     if errors:
         print(f"error: {len(errors)} failure(s); tracebacks in {out / 'meta.json'}", file=sys.stderr)

@@ -24,8 +24,8 @@ from lscbench.harness.stats import summary_table
 from lscbench.model.scenario import ConfigError, Scenario
 
 DEFAULT_REFERENCES = Path("benchmarks") / "reference"
-METRICS = ("sum_rate_mean", "sum_rate_iqm", "sensing_snr_db", "collision_free_%", "mission_ok_%", "power_ok_%",
-           "speed_ok_%", "sensing_ok_%", "feasible_%")
+METRICS = ("sum_rate_mean", "feasible_sum_rate_mean", "feasible_sum_rate_iqm", "sensing_snr_db",
+           "collision_free_%", "mission_ok_%", "power_ok_%", "speed_ok_%", "sensing_ok_%", "feasible_%")
 
 
 def compare_arguments(comparison: dict[str, Any], out: Path, jobs: int) -> list[str]:

@@ -99,18 +99,18 @@ def complete_episodes(episodes: pd.DataFrame, slots: pd.DataFrame, scenario: Sce
     if "feasible_sum_rate" not in episodes:
         episodes["feasible_sum_rate"] = feasible_score(episodes["sum_rate"], episodes["feasible"])
     if "min_uav_distance_m" not in episodes:
-        keys = ["run", "episode"]
-        found: dict[tuple[int, int], dict[str, float]] = {}
-        M = scenario.n_uavs
-        for key, rows in slots.groupby(keys):
-            rows = rows.sort_values("slot")
-            positions = np.stack([rows[[f"u{m}_x", f"u{m}_y"]].to_numpy(float) for m in range(M)], axis=1)
-            target = rows[["target_x", "target_y", "target_z"]].to_numpy(float)
-            closest = closest_approaches(positions[None], scenario.uav_altitude, target[None])
-            found[key] = {name: float(value[0]) for name, value in closest.items()}
-        for name in ("min_uav_distance_m", "min_target_distance_m"):
-            episodes[name] = [found.get(key, {}).get(name, float("nan"))
-                              for key in zip(episodes["run"], episodes["episode"])]
+        s = scenario
+        ordered = slots.sort_values(["run", "episode", "slot"])
+        played = ordered[["run", "episode"]].drop_duplicates().to_numpy()  # each with slots 0 … T
+        shape = (len(played), s.n_slots + 1)
+        positions = np.stack([ordered[[f"u{m}_x", f"u{m}_y"]].to_numpy(float).reshape(*shape, 2)
+                              for m in range(s.n_uavs)], axis=2)
+        target = ordered[["target_x", "target_y", "target_z"]].to_numpy(float).reshape(*shape, 3)
+        closest = closest_approaches(positions, s.uav_altitude, target)
+        where = {(int(run), int(episode)): i for i, (run, episode) in enumerate(played)}
+        rows = [where.get((int(run), int(episode))) for run, episode in zip(episodes["run"], episodes["episode"])]
+        for name, values in closest.items():
+            episodes[name] = [float("nan") if i is None else float(values[i]) for i in rows]
     return episodes
 
 

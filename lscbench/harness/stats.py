@@ -12,7 +12,9 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-CONSTRAINTS = ("mission_ok", "power_ok", "speed_ok", "sensing_ok", "feasible")
+HEADLINE = "feasible_sum_rate"
+"""The headline figure of every ranking, ratio and statistic (harness §1): sum_rate where the episode is feasible,
+0 where it is not."""
 
 
 @dataclass(frozen=True)
@@ -86,7 +88,7 @@ class Improvement:
 
 
 def probability_of_improvement(
-    episodes: pd.DataFrame, x: str, y: str, metric: str = "sum_rate", boot: Bootstrap = Bootstrap()
+    episodes: pd.DataFrame, x: str, y: str, metric: str = HEADLINE, boot: Bootstrap = Bootstrap()
 ) -> Improvement:
     """P(X > Y) as rliable defines it: per eval episode, the Mann–Whitney U of X's runs against Y's runs
     divided by n_x·n_y (ties count one half), averaged over the episodes both methods finished.
@@ -116,43 +118,63 @@ def probability_of_improvement(
     return Improvement(x, y, float(values.mean()), low, high, int(values.size))
 
 
+TRAINING_USE = ("train_episodes", "simulated_episodes", "gradient_steps")
+"""What a learner's training used (harness §1), summed into the table where the records carry it."""
+
+
 def summary_table(
     episodes: pd.DataFrame,
     train_s: dict[tuple[str, str], float],
     by: list[str] = (),
     boot: Bootstrap = Bootstrap(),
 ) -> pd.DataFrame:
-    """One row per scenario × method, in order of appearance.
+    """harness §1's summary: one row per scenario × method, the scenarios in order of appearance and, within each,
+    the methods by mean feasible sum-rate, highest first.
 
     episodes: rows of episodes.parquet. train_s: total training seconds per (scenario_hash, method). by: the
     scenario columns that tell the swept scenarios apart; they lead the table.
-    Columns: mean and IQM of sum_rate over runs × episodes with the IQM's bootstrap interval
-    (``iqm_interval``), the normalised score (sum_rate − random) / (sca − random) of the scenario when both ran,
-    mean bf_efficiency and sensing_snr_db, the percentage of episodes meeting each constraint (collision-free
-    included) and all of them, median decide_ms, total training seconds, the count of failed episodes, and of
-    slots whose solver reported a warning (``solver_warnings``).
+    Columns: the share of episodes feasible and meeting each constraint (collision-free included); the mean and
+    IQM of the feasible sum-rate over runs × episodes, with the IQM's bootstrap interval (``iqm_interval``); the
+    mean sum_rate over all episodes and over the feasible ones; the normalised score (F − F_random) /
+    (F_oracle − F_random) of the mean feasible sum-rate F, and F as a share of the oracle's (``of_oracle``), where
+    the scenario has both; mean bf_efficiency and sensing_snr_db; the worst UAV–UAV distance (m) and the mean
+    number of violations per episode; median decide_ms; total training seconds, and what training used where the
+    records say; the counts of failed episodes and of slots whose solver reported a warning.
     """
     rows = []
     for (scenario_hash, method), group in episodes.groupby(["scenario_hash", "method"], sort=False):
         ok = group[group["status"] == "ok"]
-        low, high = iqm_interval(group.pivot(index="run", columns="episode", values="sum_rate").to_numpy(), boot)
+        feasible = ok[ok["feasible"].astype(bool)]
+        low, high = iqm_interval(group.pivot(index="run", columns="episode", values=HEADLINE).to_numpy(), boot)
         row = {name: group[name].iloc[0] for name in by}
         row.update({
             "method": method + (" (oracle)" if bool(group["oracle"].iloc[0]) else ""),
             "episodes": len(group),
-            "sum_rate_mean": ok["sum_rate"].mean(),
-            "sum_rate_iqm": iqm(ok["sum_rate"]),
+            "runs": group["run"].nunique(),
+            "feasible_%": 100.0 * float(group["feasible"].mean()),
+            "mission_ok_%": 100.0 * float(group["mission_ok"].mean()),
+            "sensing_ok_%": 100.0 * float(group["sensing_ok"].mean()),
+            "collision_free_%": 100.0 * float(np.mean(group["n_collisions"] == 0)),
+            "power_ok_%": 100.0 * float(group["power_ok"].mean()),
+            "speed_ok_%": 100.0 * float(group["speed_ok"].mean()),
+            "feasible_sum_rate_mean": ok[HEADLINE].mean(),
+            "feasible_sum_rate_iqm": iqm(ok[HEADLINE]),
             "iqm_ci_low": low,
             "iqm_ci_high": high,
+            "sum_rate_mean": ok["sum_rate"].mean(),
+            "sum_rate_feasible_mean": feasible["sum_rate"].mean(),
             "score": float("nan"),
+            "of_oracle": float("nan"),
             "bf_efficiency": ok["bf_efficiency"].mean(),
             "sensing_snr_db": ok["sensing_snr_db"].mean(),
-            "collision_free_%": 100.0 * float(np.mean(group["n_collisions"] == 0)),
+            "min_uav_distance_m": ok["min_uav_distance_m"].min(),
+            "violations_mean": ok["n_collisions"].mean(),
+            "decide_ms_median": ok["decide_ms"].median(),
+            "train_s": train_s.get((scenario_hash, method), 0.0),
         })
-        for name in CONSTRAINTS:
-            row[f"{name}_%"] = 100.0 * float(group[name].mean())
-        row["decide_ms_median"] = ok["decide_ms"].median()
-        row["train_s"] = train_s.get((scenario_hash, method), 0.0)
+        for name in TRAINING_USE:
+            if name in group:
+                row[name] = group.drop_duplicates("run")[name].sum()
         row["errors"] = int((group["status"] != "ok").sum())
         if "solver_warnings" in group:  # slots whose solver said "inaccurate" or failed (older results lack it)
             row["solver_warnings"] = int(group["solver_warnings"].sum())
@@ -160,13 +182,47 @@ def summary_table(
         rows.append(row)
     table = pd.DataFrame(rows)
     for _, index in table.groupby("_scenario", sort=False).groups.items():
-        means = dict(zip(table.loc[index, "_method"], table.loc[index, "sum_rate_mean"]))
-        if "random" in means and "sca" in means and means["sca"] != means["random"]:
-            table.loc[index, "score"] = (table.loc[index, "sum_rate_mean"] - means["random"]) / (
-                means["sca"] - means["random"])
-    if table["score"].isna().all():
-        table = table.drop(columns="score")
-    return table.drop(columns=["_scenario", "_method"])
+        means = dict(zip(table.loc[index, "_method"], table.loc[index, "feasible_sum_rate_mean"]))
+        oracle = [m for m, label in zip(table.loc[index, "_method"], table.loc[index, "method"])
+                  if label.endswith(" (oracle)")]
+        if oracle:
+            table.loc[index, "of_oracle"] = table.loc[index, "feasible_sum_rate_mean"] / means[oracle[0]]
+            if "random" in means and means[oracle[0]] != means["random"]:
+                table.loc[index, "score"] = (table.loc[index, "feasible_sum_rate_mean"] - means["random"]) / (
+                    means[oracle[0]] - means["random"])
+    for column in ("score", "of_oracle"):
+        if table[column].isna().all():
+            table = table.drop(columns=column)
+    order = {h: i for i, h in enumerate(dict.fromkeys(table["_scenario"]))}
+    table = table.assign(_order=table["_scenario"].map(order)).sort_values(
+        ["_order", "feasible_sum_rate_mean"], ascending=[True, False], kind="stable", na_position="last")
+    return table.drop(columns=["_scenario", "_method", "_order"]).reset_index(drop=True)
+
+
+def terminal_table(table: pd.DataFrame, by: list[str] = ()) -> str:
+    """The summary's headline columns as fixed-width text for a terminal of 120 columns: the scenario columns
+    ``by``, method, feasible %, the mean feasible sum-rate with its IQM and interval, the raw mean, the share of
+    the oracle's, median decide_ms and training seconds; ``summary.md`` and ``summary.csv`` hold every column."""
+    def number(value, digits: int = 1) -> str:
+        return "—" if pd.isna(value) else f"{value:.{digits}f}"
+
+    header = [*by, "method", "feas %", "feasible sum-rate", "IQM [95 % CI]", "raw", "of oracle", "decide ms",
+              "train s"]
+    lines = []
+    for row in table.to_dict("records"):
+        of = row.get("of_oracle", float("nan"))
+        lines.append([*(str(row[name]) for name in by), row["method"], number(row["feasible_%"], 0),
+                      number(row["feasible_sum_rate_mean"]),
+                      f"{number(row['feasible_sum_rate_iqm'])} [{number(row['iqm_ci_low'])}, "
+                      f"{number(row['iqm_ci_high'])}]",
+                      number(row["sum_rate_mean"]), "—" if pd.isna(of) else f"{100 * of:.1f} %",
+                      number(row["decide_ms_median"], 2), number(row["train_s"], 0)])
+    widths = [max(len(cells[i]) for cells in [header, *lines]) for i in range(len(header))]
+    text_columns = len(by) + 1  # scenario values and the method name read left-aligned
+    def render(cells: list[str]) -> str:
+        return "  ".join(c.ljust(w) if i < text_columns else c.rjust(w)
+                         for i, (c, w) in enumerate(zip(cells, widths))).rstrip()
+    return "\n".join([render(header), *map(render, lines)]) + "\n"
 
 
 def to_markdown(table: pd.DataFrame) -> str:
