@@ -214,12 +214,19 @@ def beyond_paper(results: data.Results, base: Scenario, episodes: pd.DataFrame, 
         written += write_table(tables.performance_profile_table(scores), out / "performance_profiles")
     else:
         skipped.append("performance_profiles: no scenario of the grid holds both random and sca")
-    gaps = tables.gap_table(grid, results.curves)
+    grid_slots = pd.concat([data.select(results.slots, base, vary=field) for field in FIELD_LABELS]
+                           ).drop_duplicates(data.KEYS["slots"])
+    gaps = tables.gap_table(grid, grid_slots)
+    base_gaps = gaps[(gaps["n_uavs"] == base.n_uavs) & (gaps["n_slots"] == base.n_slots)]
+    if len(gaps) and (base_gaps["paired"] > 0).any():
+        written += figures.save(figures.gap_decomposition(base_gaps), out / "gap_decomposition")
+    else:
+        skipped.append("gap_decomposition figure: no method and oracle both feasible on an episode of the base "
+                       "scenario")
     if len(gaps):
-        written += figures.save(figures.gap_decomposition(gaps), out / "gap_decomposition")
         written += write_table(gaps, out / "gap_decomposition")
     else:
-        skipped.append("gap_decomposition: no scenario of the grid holds sca, sca-direct and a learner")
+        skipped.append("gap_decomposition: no scenario of the grid holds sca and another method")
     written += write_table(tables.compute_table(grid, results.train_s, data.planned_methods(base)), out / "compute")
     return written
 

@@ -1,6 +1,9 @@
 """The quantitative claims of the paper's §V, each set against what the results measure.
 
-Rates are eval-episode means of sum_rate (bps/Hz over an episode) over runs × episodes. A difference counts as
+The paper claims its sum-rates while its schemes meet the constraints, so every rate claim is judged on the
+feasible sum-rate (harness §1: an episode's sum_rate where it keeps every constraint, 0 where it breaks one), and
+each claim's ``ours`` also gives the raw sum-rates for context. Rates are eval-episode means (bps/Hz over an
+episode) over runs × episodes. A difference counts as
 measured when the probability of improvement (``lscbench.harness.stats.probability_of_improvement``) has a 95 %
 interval that excludes ½. Verdicts:
 
@@ -20,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from lscbench.harness.stats import Bootstrap, Improvement, probability_of_improvement
+from lscbench.harness.stats import HEADLINE, Bootstrap, Improvement, probability_of_improvement
 
 REPRODUCED, DIRECTION, NOT_REPRODUCED, UNMEASURED = "reproduced", "direction only", "not reproduced", \
     "not yet measured"
@@ -68,10 +71,16 @@ class Claim:
     verdict: str
 
 
-def mean_rate(episodes: pd.DataFrame, method: str) -> float:
-    """Mean eval sum_rate of ``method`` over its finished runs × episodes (NaN if it has none)."""
+def mean_rate(episodes: pd.DataFrame, method: str, metric: str = HEADLINE) -> float:
+    """Mean eval ``metric`` (the feasible sum-rate unless named) of ``method`` over its finished runs × episodes
+    (NaN if it has none)."""
     rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
-    return float(rows["sum_rate"].mean()) if len(rows) else float("nan")
+    return float(rows[metric].mean()) if len(rows) else float("nan")
+
+
+def raw_text(episodes: pd.DataFrame, *names: str) -> str:
+    """'raw a vs b bps/Hz': the methods' mean sum_rate whatever constraints they broke, for context."""
+    return "raw " + " vs ".join(f"{mean_rate(episodes, m, 'sum_rate'):.2f}" for m in names) + " bps/Hz"
 
 
 def clearly(episodes: pd.DataFrame, better: str, worse: str, boot: Bootstrap) -> tuple[int, str]:
@@ -87,8 +96,8 @@ def improvement_sign(poi: Improvement) -> int:
 
 
 def rise(episodes: pd.DataFrame, field: str, low, high, boot: Bootstrap) -> Improvement:
-    """P(sum_rate at ``field`` = ``high`` > at ``low``) over one method's rows, eval episode i of one scenario
-    paired with episode i of the other.
+    """P(feasible sum-rate at ``field`` = ``high`` > at ``low``) over one method's rows, eval episode i of one
+    scenario paired with episode i of the other.
 
     The pairing is sound on both sweeps: over M the pairs share their target path (system-model.md §8); over T
     they are independent draws, which a pairing by index leaves unbiased."""
@@ -106,14 +115,15 @@ def relative_claims(episodes: pd.DataFrame, runs: str, boot: Bootstrap) -> list[
         if not (np.isfinite(a) and np.isfinite(b)):
             claims.append(Claim(wording, f"{paper:+.2%}", "—", UNMEASURED))
             continue
-        gain = a / b - 1
+        gain = a / b - 1 if b > 0 else (0.0 if a == 0 else float("inf"))
         direction, text = clearly(episodes, better, worse, boot)
         if direction > 0 and gain > 0:  # the runs' ordering and the means must both agree with the paper
             verdict = REPRODUCED if 0.5 <= gain / paper and (at_least or gain / paper <= 2) else DIRECTION
         else:
             verdict = NOT_REPRODUCED
         claims.append(Claim(wording, f"{better} over {worse}: {paper:+.2%}",
-                            f"{gain:+.2%} ({a:.2f} vs {b:.2f} bps/Hz; {text}; {runs})", verdict))
+                            f"{gain:+.2%} ({a:.2f} vs {b:.2f} bps/Hz feasible, {raw_text(episodes, better, worse)};"
+                            f" {text}; {runs})", verdict))
     return claims
 
 
@@ -191,7 +201,8 @@ def _cells(sensing, mission) -> str:
 
 
 def gap_claims(episodes: pd.DataFrame, field: str, runs: str, boot: Bootstrap) -> list[Claim]:
-    """The sum-rate gaps of §V-C/D: the gap (bps/Hz) between two schemes at the grid's ends, and that it grows."""
+    """The sum-rate gaps of §V-C/D: the gap (bps/Hz of feasible sum-rate) between two schemes at the grid's ends,
+    and that it grows."""
     claims = []
     for gap_field, better, worse, paper in PAPER_GAPS:
         if gap_field != field:
@@ -227,7 +238,7 @@ def every_point_claim(episodes: pd.DataFrame, runs: str, boot: Bootstrap) -> lis
         rows = episodes[episodes["n_slots"] == value]
         a, b = mean_rate(rows, "deeplsc"), mean_rate(rows, "deeplsc-cer")
         if np.isfinite(a) and np.isfinite(b):
-            gains[value] = a / b - 1
+            gains[value] = a / b - 1 if b > 0 else (0.0 if a == 0 else float("inf"))
             clear[value] = clearly(rows, "deeplsc", "deeplsc-cer", boot)[0] > 0
     text = ", ".join(f"{g:+.1%}{'' if clear[v] else ' (unclear)'} at T={v}" for v, g in gains.items()) or "—"
     if any(g <= paper or not clear[v] for v, g in gains.items()):
@@ -243,7 +254,7 @@ def monotone_claims(episodes: pd.DataFrame, field: str, runs: str, boot: Bootstr
     claims = []
     for method in PAPER_SENSING_DB:
         rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
-        means = rows.groupby(field)["sum_rate"].mean().reindex(GRIDS[field])
+        means = rows.groupby(field)[HEADLINE].mean().reindex(GRIDS[field])
         wording = f"{method}: sum-rate rises with {field}"
         text = ", ".join("—" if np.isnan(v) else f"{v:.1f}" for v in means) + f" at {field} = " + \
             ", ".join(map(str, GRIDS[field]))

@@ -24,7 +24,9 @@ BEYOND = ("apg", "apg-hybrid", "deeplsc-tuned")
 """The learners of methods.md §9 that the whole grid runs."""
 SB3 = tuple(f"sb3-{a}{s}" for a in ("td3", "sac", "ppo", "recurrentppo") for s in ("", "-shaped"))
 """The SB3 reference learners, run on the base scenario only."""
-MODEL_BASED = ("sca-direct", "sca")
+DIRECT = "sca-direct"
+"""The causal reference: optimised beams on the direct flights (methods.md §3)."""
+MODEL_BASED = ("zf-direct", DIRECT, "sca")
 ORACLE = "sca"
 RANDOM = "random"
 HYBRID = "apg-hybrid"
@@ -32,7 +34,7 @@ HYBRID = "apg-hybrid"
 MODEL_GRADIENT = ("apg", HYBRID)
 """Learners trained through the model's own gradients rather than from sampled rewards alone."""
 # sca first: it is the longest unit, so starting it first keeps the pool's workers busy to the end.
-RUN_ORDER = ("sca", "sca-direct", RANDOM, *LEARNERS, *BEYOND)
+RUN_ORDER = ("sca", DIRECT, "zf-direct", RANDOM, *LEARNERS, *BEYOND)
 
 
 @dataclass(frozen=True)

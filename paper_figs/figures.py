@@ -16,7 +16,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from lscbench.files import atomic_write  # noqa: E402
-from paper_figs.data import HYBRID, ORACLE, methods_present  # noqa: E402
+from paper_figs.data import DIRECT, ORACLE, methods_present  # noqa: E402
+from lscbench.harness.stats import HEADLINE  # noqa: E402
 from paper_figs.tables import moving_average  # noqa: E402
 
 LABELS = {"deeplsc": "DeepLSC", "deeplsc-cne": "DeepLSC-CNE", "deeplsc-cer": "DeepLSC-CER",
@@ -36,6 +37,8 @@ for _algorithm, _color in (("td3", "#44AA99"), ("sac", "#999933"), ("ppo", "#AA4
 BOUND_STYLE = {"color": "0.45", "linestyle": (0, (6, 2)), "linewidth": 1.6}
 BOUND_LABEL = "DPC bound, oracle's trajectory"
 RATE_LABEL = "sum-rate over the episode [bps/Hz]"
+SYMLOG_LINEAR = 10.0
+"""Below this many bps/Hz the rate axes are linear, so that a feasible sum-rate of 0 is drawn (symlog)."""
 ZOOM_TAU = 0.15
 """The right edge of the performance profiles' zoomed panel."""
 
@@ -84,13 +87,14 @@ def learning_curves(curves: pd.DataFrame, reference: dict[str, float]) -> plt.Fi
 
 
 def reference_levels(episodes: pd.DataFrame, bound: float) -> dict[str, tuple[float, dict]]:
-    """The model-based methods' mean eval sum_rate and the oracle's DPC bound, as horizontal-line specs."""
+    """The model-based methods' mean eval feasible sum-rate and the oracle's DPC bound, as horizontal-line
+    specs."""
     levels = {}
-    for method in ("sca-direct", ORACLE):
+    for method in (DIRECT, ORACLE):
         rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
         if len(rows):
             kw = style(method)
-            levels[f"{kw['label']} (eval mean)"] = (rows["sum_rate"].mean(),
+            levels[f"{kw['label']} (eval mean, feasible)"] = (rows[HEADLINE].mean(),
                                                     {"color": kw["color"], "linestyle": kw["linestyle"]})
     if np.isfinite(bound):
         levels[f"{BOUND_LABEL} (eval mean)"] = (bound, BOUND_STYLE)
@@ -124,8 +128,8 @@ def trajectories(slots: pd.DataFrame, uav: int, gbs_xy, start, destination) -> p
 
 
 def versus(table: pd.DataFrame, field: str, xlabel: str) -> plt.Figure:
-    """Figs. 5 and 6: per method, the IQM of eval sum_rate against ``field`` with its 95 % bootstrap interval,
-    and the DPC bound on the oracle's trajectory.
+    """Figs. 5 and 6: per method, the IQM of the eval feasible sum-rate against ``field`` with its 95 % bootstrap
+    interval, and the DPC bound on the oracle's trajectory.
 
     table: ``paper_figs.tables.versus_table`` rows.
     """
@@ -135,9 +139,9 @@ def versus(table: pd.DataFrame, field: str, xlabel: str) -> plt.Figure:
         method = label.removesuffix(" (oracle)")
         rows = rows.set_index(field).reindex(values)  # a value the method lacks breaks its line (NaN)
         # A percentile interval need not contain the IQM itself; matplotlib refuses negative error bars.
-        low = (rows["sum_rate_iqm"] - rows["iqm_ci_low"]).clip(lower=0).fillna(0)
-        high = (rows["iqm_ci_high"] - rows["sum_rate_iqm"]).clip(lower=0).fillna(0)
-        axes.errorbar(values, rows["sum_rate_iqm"], yerr=[low, high], capsize=3, markersize=6, linewidth=1.4,
+        low = (rows["feasible_sum_rate_iqm"] - rows["iqm_ci_low"]).clip(lower=0).fillna(0)
+        high = (rows["iqm_ci_high"] - rows["feasible_sum_rate_iqm"]).clip(lower=0).fillna(0)
+        axes.errorbar(values, rows["feasible_sum_rate_iqm"], yerr=[low, high], capsize=3, markersize=6, linewidth=1.4,
                       **style(method))
     bound = table.drop_duplicates(field).sort_values(field)
     if bound["dpc_bound_oracle"].notna().any():
@@ -145,8 +149,8 @@ def versus(table: pd.DataFrame, field: str, xlabel: str) -> plt.Figure:
                   **BOUND_STYLE)
     axes.set_xticks(values)
     axes.set_xlabel(xlabel)
-    axes.set_ylabel(f"{RATE_LABEL}\n(IQM over runs × eval episodes, 95 % interval; log scale)")
-    axes.set_yscale("log")
+    axes.set_ylabel(f"feasible {RATE_LABEL}\n(IQM over runs × eval episodes, 95 % interval; symlog)")
+    axes.set_yscale("symlog", linthresh=SYMLOG_LINEAR)
     axes.grid(alpha=0.3, which="both")
     axes.legend(fontsize=8, ncol=2, loc="best")
     return figure
@@ -182,7 +186,7 @@ def sample_efficiency(table: pd.DataFrame, reference: dict[str, float]) -> plt.F
 
 def performance_profiles(profile: pd.DataFrame, scenarios: dict[str, int]) -> plt.Figure:
     """Performance profiles: per method, the share of its (scenario, run, episode) normalised scores
-    (sum_rate − random) / (sca − random) at least τ; ``scenarios`` gives each method's scenario count.
+    (F − F_random) / (F_sca − F_random) of the feasible sum-rate F at least τ; ``scenarios`` gives each method's scenario count.
 
     profile: ``paper_figs.tables.performance_profile`` rows.
     """
@@ -198,7 +202,7 @@ def performance_profiles(profile: pd.DataFrame, scenarios: dict[str, int]) -> pl
     for ax, right in zip(axes, (1.0, ZOOM_TAU)):
         ax.set_xlim(0.0, right)
         ax.set_ylim(-0.02, 1.02)
-        ax.set_xlabel("τ, normalised score (sum-rate − random) / (sca − random)")
+        ax.set_xlabel("τ, normalised score (F − F_random) / (F_sca − F_random), F: feasible sum-rate")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("share of (scenario, run, episode) with score ≥ τ")
     axes[1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
@@ -206,48 +210,46 @@ def performance_profiles(profile: pd.DataFrame, scenarios: dict[str, int]) -> pl
 
 
 def rate_against_decision_time(table: pd.DataFrame) -> plt.Figure:
-    """Mean eval sum_rate against median decide_ms, one point per method (log x and y).
+    """Mean eval feasible sum-rate against median decide_ms, one point per method (log x, symlog y).
 
     table: ``paper_figs.tables.decision_table`` rows of one scenario.
     """
     figure, axes = plt.subplots(figsize=(6.8, 4.6))
     for _, row in table.iterrows():
         kw = style(row["method"])
-        axes.plot([row["decide_ms_median"]], [row["sum_rate_mean"]], linestyle="none", markersize=8,
+        kw["label"] = f"{kw['label']} ({row['feasible_%']:.0f} % feasible)"
+        axes.plot([row["decide_ms_median"]], [row["feasible_sum_rate_mean"]], linestyle="none", markersize=8,
                   **{k: v for k, v in kw.items() if k != "linestyle"})
     axes.set_xscale("log")
-    axes.set_yscale("log")
+    axes.set_yscale("symlog", linthresh=SYMLOG_LINEAR)
     axes.set_xlabel("median decision time per slot [ms] (log scale)")
-    axes.set_ylabel(f"{RATE_LABEL}\n(eval mean; log scale)")
+    axes.set_ylabel(f"feasible {RATE_LABEL}\n(eval mean; symlog)")
     axes.grid(alpha=0.3, which="both")
     axes.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
     return figure
 
 
 def gap_decomposition(table: pd.DataFrame) -> plt.Figure:
-    """Per scenario and pool of learners, a bar from 0 to the oracle's mean sum_rate cut at the best learner's
-    and at ``sca-direct``'s: the beams term and the trajectory term of the gap (a beams term below zero shows
-    as the learner's bar passing ``sca-direct``'s cut); ``apg-hybrid`` as a marker.
+    """Per method of one scenario, the oracle's mean lead on the episodes both played feasibly, split into its
+    flights term (what the method's own trajectory gives up in DPC capacity) and its beams term (how far its beams
+    fall below that capacity, against the oracle's); each bar names its paired episodes.
 
-    table: ``paper_figs.tables.gap_table`` rows.
+    table: ``paper_figs.tables.gap_table`` rows of one scenario.
     """
-    figure, axes = plt.subplots(figsize=(7.4, 0.6 * len(table) + 1.8))
-    labels = [f"M={r.n_uavs}, T={r.n_slots}, {r.pool}:\n{LABELS.get(r.best_learner, r.best_learner)}"
-              for r in table.itertuples()]
-    y = np.arange(len(table))
-    # The beams term last, so that a negative one (the learner past sca-direct) shows over the others.
-    parts = (("trajectories: sca − sca-direct", table["sca_direct"], table["trajectory_gap"], "0.75", ".."),
-             ("best learner", np.zeros(len(table)), table["best_learner_rate"], "#0072B2", None),
-             ("beams: sca-direct − best learner", table["best_learner_rate"], table["beams_gap"], "#56B4E9", "//"))
-    for label, left, width, color, hatch in parts:
-        axes.barh(y, width, left=left, color=color, hatch=hatch, edgecolor="black", linewidth=0.6, label=label)
-    hybrid = table["apg_hybrid"]
-    if hybrid.notna().any():
-        axes.plot(hybrid, y, linestyle="none", markersize=11, markeredgecolor="white",
-                  **{k: v for k, v in style(HYBRID).items() if k != "linestyle"})
+    rows = table[table["paired"] > 0].reset_index(drop=True)
+    figure, axes = plt.subplots(figsize=(7.4, 0.45 * max(len(rows), 1) + 1.8))
+    labels = [f"{LABELS.get(r.method, r.method)} ({r.paired} of {r.episodes})" for r in rows.itertuples()]
+    y = np.arange(len(rows))
+    axes.barh(y, rows["flights"], color="0.75", hatch="..", edgecolor="black", linewidth=0.6,
+              label="flights: B(oracle) − B(method)")
+    axes.barh(y, rows["beams"], left=rows["flights"], color="#56B4E9", hatch="//", edgecolor="black",
+              linewidth=0.6, label="beams: (B − R)(method) − (B − R)(oracle)")
+    axes.plot(rows["lead"], y, linestyle="none", marker="|", markersize=16, color="black",
+              label="the oracle's lead R(oracle) − R(method)")
+    axes.axvline(0.0, color="black", linewidth=0.8)
     axes.set_yticks(y, labels, fontsize=8)
     axes.invert_yaxis()
-    axes.set_xlabel(f"{RATE_LABEL} (eval mean)")
+    axes.set_xlabel("mean over paired feasible episodes [bps/Hz] (B: DPC bound on one's own flights)")
     axes.grid(alpha=0.3, axis="x")
     axes.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2)
     return figure

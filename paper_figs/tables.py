@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from lscbench.harness.stats import Bootstrap, probability_of_improvement, summary_table
-from paper_figs.data import HYBRID, MODEL_GRADIENT, ORACLE, RANDOM, methods_present
+from lscbench.harness.stats import HEADLINE, Bootstrap, probability_of_improvement, summary_table
+from paper_figs.data import DIRECT, ORACLE, RANDOM, methods_present
 
 MOVING_WINDOW = 200
 """Training episodes in the moving average of Fig. 3 and of the paper's training-time metrics (§V-A)."""
@@ -32,7 +32,8 @@ def moving_average(curves: pd.DataFrame, column: str = "sum_rate", window: int =
 
 def oracle_bound(slots: pd.DataFrame) -> pd.Series:
     """Per scenario_hash, the mean over eval episodes (and runs) of the DPC sum-capacity bound summed over the
-    slots of the oracle's trajectory, bps/Hz; the ceiling that no beamformer on that trajectory passes."""
+    slots of the oracle's trajectory, bps/Hz: what no beamformer on the oracle's flights passes (it bounds beams
+    on that trajectory only, not other methods' flights)."""
     oracle = slots[(slots["method"] == ORACLE) & slots["bound"].notna()]  # the final-position rows hold no bound
     per_episode = oracle.groupby(["scenario_hash", "run", "episode"])["bound"].sum()
     return per_episode.groupby("scenario_hash").mean()
@@ -40,11 +41,12 @@ def oracle_bound(slots: pd.DataFrame) -> pd.Series:
 
 def versus_table(episodes: pd.DataFrame, slots: pd.DataFrame, field: str | None, boot: Bootstrap,
                  train_s: dict[tuple[str, str], float] | None = None) -> pd.DataFrame:
-    """The harness summary (``lscbench.harness.stats.summary_table``) per value of ``field`` and method, with the DPC
-    bound on the oracle's trajectory and each method's mean sum_rate as a fraction of the oracle's
-    (``of_oracle``), of ``sca-direct``'s (``of_sca_direct``) and of that bound (``of_bound``). ``field`` None:
-    one scenario, no leading column. ``train_s`` (per scenario_hash and method, over runs): the training
-    seconds column; without it the column is left out."""
+    """The harness summary (``lscbench.harness.stats.summary_table``: feasible %, the feasible sum-rate and the
+    raw one, …) per value of ``field`` and method, with each method's mean feasible sum-rate as a share of
+    ``sca-direct``'s (``of_sca_direct``) beside the summary's share of the oracle's, and the DPC bound summed over
+    the oracle's own trajectory (``dpc_bound_oracle``, a reference level for the oracle's beams, no ceiling for
+    other flights: harness §6). ``field`` None: one scenario, no leading column. ``train_s`` (per scenario_hash and
+    method, over runs): the training seconds column; without it the column is left out."""
     by = [field] if field else []
     order = {m: i for i, m in enumerate(methods_present(episodes))}
     ordered = episodes.sort_values(by + ["method"], key=lambda s: s.map(order) if s.name == "method" else s,
@@ -52,13 +54,15 @@ def versus_table(episodes: pd.DataFrame, slots: pd.DataFrame, field: str | None,
     table = summary_table(ordered, train_s or {}, by, boot)
     if train_s is None:
         table = table.drop(columns=["train_s"])
-    hashes = ordered.drop_duplicates(["scenario_hash", "method"])["scenario_hash"].to_numpy()  # summary_table's order
+    scenario_of = dict(zip(ordered[by[0]] if by else [None] * len(ordered), ordered["scenario_hash"]))
+    hashes = [scenario_of[v] for v in (table[field] if field else [None] * len(table))]
     bound = oracle_bound(slots)
     table["dpc_bound_oracle"] = [bound.get(h, np.nan) for h in hashes]
-    for column, reference in (("of_oracle", f"{ORACLE} (oracle)"), ("of_sca_direct", "sca-direct")):
-        level = {h: m for h, label, m in zip(hashes, table["method"], table["sum_rate_mean"]) if label == reference}
-        table[column] = [m / level.get(h, np.nan) for h, m in zip(hashes, table["sum_rate_mean"])]
-    table["of_bound"] = table["sum_rate_mean"] / table["dpc_bound_oracle"]
+    level = {h: m for h, label, m in zip(hashes, table["method"], table["feasible_sum_rate_mean"])
+             if label == DIRECT}
+    table["of_sca_direct"] = [m / level.get(h, np.nan) for h, m in zip(hashes, table["feasible_sum_rate_mean"])]
+    if "of_oracle" not in table:
+        table["of_oracle"] = np.nan
     return table
 
 
@@ -102,15 +106,22 @@ def convergence_table(curves: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+CONSTRAINT_COLUMNS = {"sensing": "sensing_ok", "mission": "mission_ok", "collision-free": "n_collisions",
+                      "all (feasible)": "feasible"}
+"""The constraint blocks of Tables III and IV: the paper's two, then D_min (no violation) and all of them."""
+
+
 def constraint_table(episodes: pd.DataFrame, field: str) -> pd.DataFrame:
-    """Tables III and IV: per constraint (sensing, flight mission), method and value of ``field``, the share
-    of eval episodes (over all runs) that met it; a cell is met (✓) when every episode of every run did."""
+    """Tables III and IV: per constraint (sensing and flight mission as in the paper, then collision-free and all
+    of them), method and value of ``field``, the share of eval episodes (over all runs) that met it; a cell is met
+    (✓) when every episode of every run did."""
     rows = []
-    for constraint, column in (("sensing", "sensing_ok"), ("mission", "mission_ok")):
+    for constraint, column in CONSTRAINT_COLUMNS.items():
         for method in methods_present(episodes):
             group = episodes[episodes["method"] == method]
             for value, cell in group.groupby(field):
-                share = 100.0 * cell[column].mean()
+                share = 100.0 * (cell["n_collisions"] == 0).mean() if column == "n_collisions" else \
+                    100.0 * cell[column].mean()
                 rows.append({"constraint": constraint, "method": method, field: value, "met_%": share,
                              "met": bool(share == 100.0)})
     return pd.DataFrame(rows, columns=["constraint", "method", field, "met_%", "met"])
@@ -163,23 +174,25 @@ PROFILE_TAUS = (0.1, 0.25, 0.5, 0.75, 0.9)
 
 
 def normalised_scores(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Per method, scenario, run and eval episode: (sum_rate − random) / (sca − random), the two references
-    taken on the same scenario and episode. Scenarios lacking either reference are left out; a failed episode
-    scores −inf (it meets no threshold).
+    """Per method, scenario, run and eval episode: (F − F_random) / (F_sca − F_random) of the feasible sum-rate F,
+    the two references taken on the same scenario and episode. Scenarios lacking either reference, and episodes
+    where the two tie (the oracle kept no constraint either), are left out; a failed episode scores −inf (it
+    meets no threshold).
 
     Returns columns method, scenario_hash, run, episode, score.
     """
     def reference(method: str) -> pd.Series:
         rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
-        return rows.groupby(["scenario_hash", "episode"])["sum_rate"].mean()
+        return rows.groupby(["scenario_hash", "episode"])[HEADLINE].mean()
 
     low, high = reference(RANDOM), reference(ORACLE)
     keys = pd.MultiIndex.from_frame(episodes[["scenario_hash", "episode"]])
     floor, ceiling = low.reindex(keys).to_numpy(), high.reindex(keys).to_numpy()
-    score = (episodes["sum_rate"].to_numpy() - floor) / (ceiling - floor)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        score = (episodes[HEADLINE].to_numpy() - floor) / (ceiling - floor)
     score = np.where(episodes["status"].to_numpy() == "ok", score, -np.inf)
     frame = episodes[["method", "scenario_hash", "run", "episode"]].assign(score=score)
-    return frame[np.isfinite(floor) & np.isfinite(ceiling)].reset_index(drop=True)
+    return frame[np.isfinite(floor) & np.isfinite(ceiling) & (ceiling != floor)].reset_index(drop=True)
 
 
 def performance_profile(scores: pd.DataFrame, taus: np.ndarray) -> pd.DataFrame:
@@ -210,61 +223,84 @@ def performance_profile_table(scores: pd.DataFrame) -> pd.DataFrame:
 
 
 def decision_table(episodes: pd.DataFrame, train_s: dict[tuple[str, str], float]) -> pd.DataFrame:
-    """Rate against decision cost on one scenario: per method, mean eval sum_rate, median decide_ms (ms per slot
-    decision), the share of episodes meeting sensing, and training seconds per run; fastest decisions first."""
+    """Rate against decision cost on one scenario: per method, the mean feasible sum-rate and the raw mean, the
+    share of feasible episodes, median decide_ms (ms per slot decision) and training seconds per run; fastest
+    decisions first."""
     rows = []
     for method in methods_present(episodes):
         group = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
         runs = max(1, group["run"].nunique())
         scenario = group["scenario_hash"].iloc[0] if len(group) else ""
-        rows.append({"method": method, "sum_rate_mean": group["sum_rate"].mean(),
+        rows.append({"method": method, "feasible_sum_rate_mean": group[HEADLINE].mean(),
+                     "sum_rate_mean": group["sum_rate"].mean(), "feasible_%": 100.0 * group["feasible"].mean(),
                      "decide_ms_median": group["decide_ms"].median(),
-                     "sensing_ok_%": 100.0 * group["sensing_ok"].mean(),
                      "train_s_per_run": train_s.get((scenario, method), 0.0) / runs})
     return pd.DataFrame(rows).sort_values("decide_ms_median", kind="stable").reset_index(drop=True)
 
 
-def learners(curves: pd.DataFrame) -> list[str]:
-    """The methods whose beams and headings were learned: those with training curves, less ``HYBRID``."""
-    return [m for m in methods_present(curves) if m != HYBRID] if len(curves) else []
+def episode_bounds(slots: pd.DataFrame) -> pd.Series:
+    """B(X): per scenario_hash, method, run and episode, the DPC bound summed over the slots of X's own
+    trajectory, bps/Hz."""
+    rows = slots[slots["bound"].notna()]  # the final-position rows hold no bound
+    return rows.groupby(["scenario_hash", "method", "run", "episode"])["bound"].sum()
 
 
-def gap_table(episodes: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
-    """The gap decomposition, per scenario (columns n_uavs, n_slots) and pool of learners: the oracle's lead over
-    the pool's best learner (highest mean eval sum_rate) split exactly into beams (``sca-direct`` − best
-    learner: optimised beams on straight flights against everything the learner learned; negative when learning
-    the flights gains more than the beams lose) and trajectories (``sca`` − ``sca-direct``: what knowing the
-    target's path adds to the flights), the beams term's share of the lead (when the oracle leads), and the share
-    of the trajectory term that ``apg-hybrid``'s learned headings recover under the engine's beams. The pools:
-    every learner, and the model-free ones (no model gradients: ``MODEL_GRADIENT`` left out). Rates are mean eval
-    sum_rate, bps/Hz."""
+def gap_terms(episodes: pd.DataFrame, slots: pd.DataFrame) -> pd.DataFrame:
+    """The gap decomposition of harness §6, per episode that a method and the oracle both played feasibly: the
+    oracle's lead R_oracle − R_X = flights [B(oracle) − B(X)] + beams [(B(X) − R_X) − (B(oracle) − R_oracle)],
+    with B the DPC bound summed over each one's own trajectory (``episode_bounds``) and R the sum-rate.
+
+    Returns one row per (scenario_hash, method, run, episode) of every method but the oracle, with n_uavs,
+    n_slots, ``paired`` (both feasible; the terms are NaN elsewhere), ``feasible`` and ``oracle_feasible``, the
+    rates, the bounds and the three terms (bps/Hz)."""
     ok = episodes[episodes["status"] == "ok"]
-    means = ok.groupby(["n_uavs", "n_slots", "method"])["sum_rate"].mean()
-    pools = {"any": learners(curves)}
-    pools["model-free"] = [m for m in pools["any"] if m not in MODEL_GRADIENT]
+    bounds = episode_bounds(slots)
+    oracle = ok[ok["method"] == ORACLE].set_index(["scenario_hash", "episode"])
+    rows = ok[ok["method"] != ORACLE]
+    keys = pd.MultiIndex.from_frame(rows[["scenario_hash", "episode"]])
+    own = bounds.reindex(pd.MultiIndex.from_frame(rows[["scenario_hash", "method", "run", "episode"]])).to_numpy()
+    oracle_rows = oracle.reindex(keys)
+    oracle_keys = pd.MultiIndex.from_arrays([keys.get_level_values(0), [ORACLE] * len(keys),
+                                             oracle_rows["run"].fillna(0).astype(int), keys.get_level_values(1)])
+    oracle_bounds = bounds.reindex(oracle_keys).to_numpy()
+    frame = rows[["scenario_hash", "n_uavs", "n_slots", "method", "run", "episode"]].reset_index(drop=True)
+    frame["feasible"] = rows["feasible"].astype(bool).to_numpy()
+    frame["oracle_feasible"] = oracle_rows["feasible"].fillna(False).astype(bool).to_numpy()
+    frame["paired"] = frame["feasible"] & frame["oracle_feasible"]
+    paired = frame["paired"].to_numpy()
+    rate, oracle_rate = rows["sum_rate"].to_numpy(), oracle_rows["sum_rate"].to_numpy()
+    frame["rate"], frame["oracle_rate"] = rate, oracle_rate
+    frame["bound"], frame["oracle_bound"] = own, oracle_bounds
+    frame["lead"] = np.where(paired, oracle_rate - rate, np.nan)
+    frame["flights"] = np.where(paired, oracle_bounds - own, np.nan)
+    frame["beams"] = np.where(paired, (own - rate) - (oracle_bounds - oracle_rate), np.nan)
+    return frame
+
+
+def gap_table(episodes: pd.DataFrame, slots: pd.DataFrame) -> pd.DataFrame:
+    """Per scenario (n_uavs, n_slots) and method, the means of ``gap_terms`` over the paired feasible episodes
+    (runs × episodes), with the counts apart: the episodes paired, those the method broke a constraint in, and
+    those the oracle did; and the flights term's share of the lead where the oracle leads. A negative lead is a
+    method that beats the oracle on the episodes both kept the constraints (methods.md §3: a finding)."""
+    columns = ["n_uavs", "n_slots", "method", "episodes", "paired", "method_infeasible", "oracle_infeasible",
+               "rate", "oracle_rate", "bound", "oracle_bound", "lead", "flights", "beams", "flights_share_%",
+               "beats_oracle"]
+    terms = gap_terms(episodes, slots)
+    order = {m: i for i, m in enumerate(methods_present(terms))}
     rows = []
-    for (n_uavs, n_slots), levels in means.groupby(level=["n_uavs", "n_slots"]):
-        levels = levels.droplevel(["n_uavs", "n_slots"])
-        if ORACLE not in levels or "sca-direct" not in levels:
-            continue
-        oracle, straight, hybrid = levels[ORACLE], levels["sca-direct"], levels.get(HYBRID, np.nan)
-        for pool, members in pools.items():
-            candidates = levels.reindex([m for m in members if m in levels.index])
-            if candidates.empty:
-                continue
-            best = candidates.idxmax()
-            total = oracle - candidates[best]
-            rows.append({"n_uavs": int(n_uavs), "n_slots": int(n_slots), "pool": pool, "best_learner": best,
-                         "best_learner_rate": candidates[best], "learners_compared": len(candidates),
-                         "sca_direct": straight, "apg_hybrid": hybrid, "sca": oracle, "total_gap": total,
-                         "beams_gap": straight - candidates[best], "trajectory_gap": oracle - straight,
-                         # A share of the lead only when there is one: a learner can pass the oracle, which is
-                         # a per-slot optimiser, not an optimum (the DPC bound is the ceiling).
-                         "beams_share_%": 100.0 * (straight - candidates[best]) / total if total > 0 else np.nan,
-                         "hybrid_recovers_%": 100.0 * (hybrid - straight) / (oracle - straight)})
-    return pd.DataFrame(rows, columns=["n_uavs", "n_slots", "pool", "best_learner", "best_learner_rate",
-                                       "learners_compared", "sca_direct", "apg_hybrid", "sca", "total_gap",
-                                       "beams_gap", "trajectory_gap", "beams_share_%", "hybrid_recovers_%"])
+    for (n_uavs, n_slots, method), group in terms.groupby(["n_uavs", "n_slots", "method"], sort=False):
+        paired = group[group["paired"]]
+        lead = paired["lead"].mean()
+        rows.append({"n_uavs": int(n_uavs), "n_slots": int(n_slots), "method": method, "episodes": len(group),
+                     "paired": len(paired), "method_infeasible": int((~group["feasible"]).sum()),
+                     "oracle_infeasible": int((~group["oracle_feasible"]).sum()),
+                     **{name: paired[name].mean() for name in ("rate", "oracle_rate", "bound", "oracle_bound")},
+                     "lead": lead, "flights": paired["flights"].mean(), "beams": paired["beams"].mean(),
+                     "flights_share_%": 100.0 * paired["flights"].mean() / lead if lead > 0 else np.nan,
+                     "beats_oracle": int((paired["lead"] < 0).sum())})
+    table = pd.DataFrame(rows, columns=columns)
+    return table.sort_values(["n_slots", "n_uavs", "method"], key=lambda s: s.map(order) if s.name == "method"
+                             else s, kind="stable").reset_index(drop=True)
 
 
 def compute_table(episodes: pd.DataFrame, train_s: dict[tuple[str, str], float],
@@ -293,24 +329,30 @@ QUESTIONS = (  # (A, B, what P(A > B) answers), on the base scenario
     ("deeplsc-tuned", "sb3-td3-shaped", "the tuned core against TD3 with all three formulation options"),
     ("sb3-td3-shaped", "sb3-td3", "what the formulation options buy TD3"),
     ("apg", "deeplsc-tuned", "model gradients against sampled rewards, same actor"),
-    ("apg", "sca-direct", "a learned policy against optimised beams on straight flights"),
-    ("apg-hybrid", "sca-direct", "learned headings under the engine's beams against straight flights"),
+    ("apg", DIRECT, "a learned policy against optimised beams on direct flights"),
+    ("apg-hybrid", DIRECT, "learned headings under the engine's beams against direct flights"),
+    (DIRECT, "zf-direct", "optimised beams against zero-forcing, on the same direct flights"),
     ("sca", "apg-hybrid", "the oracle against the best hybrid"),
 )
 
 
 def question_table(episodes: pd.DataFrame, boot: Bootstrap) -> pd.DataFrame:
-    """The pairwise questions ``QUESTIONS`` on one scenario's episodes: mean sum_rate of each side, their
-    ratio, and P(A > B) with its 95 % interval over eval episodes; pairs with a side not run are left out."""
+    """The pairwise questions ``QUESTIONS`` on one scenario's episodes: each side's feasible % and mean feasible
+    sum-rate, their ratio, and P(A > B) in feasible sum-rate with its 95 % interval over eval episodes; pairs with
+    a side not run are left out."""
+    columns = ["a", "b", "question", "feasible_%_a", "feasible_%_b", "feasible_sum_rate_a", "feasible_sum_rate_b",
+               "ratio", "p_a_beats_b", "p_low", "p_high"]
     rows = []
     present = set(episodes["method"])
     ok = episodes[episodes["status"] == "ok"]
     for a, b, question in QUESTIONS:
         if a not in present or b not in present:
             continue
-        rate_a, rate_b = (ok.loc[ok["method"] == m, "sum_rate"].mean() for m in (a, b))
+        side = {m: ok[ok["method"] == m] for m in (a, b)}
+        rate_a, rate_b = (side[m][HEADLINE].mean() for m in (a, b))
         poi = probability_of_improvement(episodes, a, b, boot=boot)
-        rows.append({"a": a, "b": b, "question": question, "sum_rate_a": rate_a, "sum_rate_b": rate_b,
-                     "ratio": rate_a / rate_b, "p_a_beats_b": poi.probability, "p_low": poi.low, "p_high": poi.high})
-    return pd.DataFrame(rows, columns=["a", "b", "question", "sum_rate_a", "sum_rate_b", "ratio", "p_a_beats_b",
-                                       "p_low", "p_high"])
+        rows.append({"a": a, "b": b, "question": question, "feasible_%_a": 100.0 * side[a]["feasible"].mean(),
+                     "feasible_%_b": 100.0 * side[b]["feasible"].mean(), "feasible_sum_rate_a": rate_a,
+                     "feasible_sum_rate_b": rate_b, "ratio": rate_a / rate_b if rate_b else np.nan,
+                     "p_a_beats_b": poi.probability, "p_low": poi.low, "p_high": poi.high})
+    return pd.DataFrame(rows, columns=columns)

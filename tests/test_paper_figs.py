@@ -84,10 +84,15 @@ def test_versus_tables_agree_with_the_episode_rows_and_respect_the_bound(built):
     assert set(figure5["n_uavs"]) == {2, 3}
     for field, table in (("n_uavs", figure5), ("n_slots", figure6)):
         rows = data.select(results.episodes, small_scenario(), vary=field)
-        direct = rows.groupby([field, "method"])["sum_rate"].mean()
+        raw = rows.groupby([field, "method"])["sum_rate"].mean()
+        kept = rows.groupby([field, "method"]).apply(
+            lambda g: np.where(g["feasible"], g["sum_rate"], 0.0).mean(), include_groups=False)
         for _, row in table.iterrows():
             method = row["method"].removesuffix(" (oracle)")
-            assert row["sum_rate_mean"] == pytest.approx(direct[(row[field], method)], rel=1e-9)
+            assert row["sum_rate_mean"] == pytest.approx(raw[(row[field], method)], rel=1e-9)
+            assert row["feasible_sum_rate_mean"] == pytest.approx(kept[(row[field], method)], rel=1e-9, abs=1e-12)
+        for _, scenario in table.groupby(field):  # ranked by the feasible sum-rate (harness §1)
+            assert np.all(np.diff(scenario["feasible_sum_rate_mean"].to_numpy()) <= 0)
         oracle = table[table["method"] == "sca (oracle)"]
         assert np.allclose(oracle["of_oracle"], 1.0)
         # The DPC sum capacity bounds every beamformer on the oracle's trajectory, the oracle's own included.
@@ -163,11 +168,19 @@ def test_claim_verdicts_follow_the_measured_differences():
     for method, level in (("deeplsc", 100.0), ("deeplsc-cne", 111.0), ("deeplsc-cer", 89.5), ("ac2", 20.0)):
         for run in range(3):
             for episode in range(12):
+                rate = level + 10 * episode + rng.normal(0, 0.5)
                 rows.append({"method": method, "run": run, "episode": episode, "scenario_hash": "s",
-                             "episode_hash": f"e{episode}", "status": "ok",
-                             "sum_rate": level + 10 * episode + rng.normal(0, 0.5)})
+                             "episode_hash": f"e{episode}", "status": "ok", "sum_rate": rate, "feasible": True,
+                             "feasible_sum_rate": rate})
     found = {c.claim: c.verdict for c in claims.relative_claims(pd.DataFrame(rows), "3 runs", claims.Bootstrap())}
     assert found["CNE +11.14 % over DeepLSC"] == claims.REPRODUCED
+    # The same raw rates, but CNE misses its mission in every episode: its feasible sum-rate is 0 (harness §1).
+    strayed = pd.DataFrame(rows)
+    cne = strayed["method"] == "deeplsc-cne"
+    strayed.loc[cne, "feasible"], strayed.loc[cne, "feasible_sum_rate"] = False, 0.0
+    [judged] = [c for c in claims.relative_claims(strayed, "3 runs", claims.Bootstrap())
+                if c.claim == "CNE +11.14 % over DeepLSC"]
+    assert judged.verdict == claims.NOT_REPRODUCED and "-100.00%" in judged.ours and "raw " in judged.ours
     assert found["DeepLSC +11.68 % over CER"] == claims.REPRODUCED
     assert found["CER +15.88 % over AC2"] == claims.DIRECTION  # +93 %: the direction, not the size
     swapped = pd.DataFrame(rows).replace({"method": {"deeplsc": "deeplsc-cne", "deeplsc-cne": "deeplsc"}})
@@ -239,7 +252,8 @@ def sweep_rows(field: str, levels: dict) -> pd.DataFrame:
     """Ok eval rows of a synthetic sweep over ``field``: ``levels`` maps each value to {method: (run 0's level,
     run 1's, …)}; eval episode e (of 8) adds e to every run's level."""
     rows = [{"method": method, "run": run, "episode": episode, field: value, "scenario_hash": f"{field}{value}",
-             "episode_hash": f"{field}{value}e{episode}", "status": "ok", "sum_rate": level + episode}
+             "episode_hash": f"{field}{value}e{episode}", "status": "ok", "sum_rate": level + episode,
+             "feasible": True, "feasible_sum_rate": level + episode}
             for value, by_method in levels.items() for method, runs in by_method.items()
             for run, level in enumerate(runs) for episode in range(8)]
     return pd.DataFrame(rows)
@@ -283,24 +297,32 @@ def test_deeplsc_ahead_of_cer_by_its_mean_alone_at_one_t_breaks_the_every_point_
 
 
 def synthetic_grid() -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Episode rows on two scenarios (M = 2, 3) whose levels are known, and the curves that mark the learners."""
+    """Episode rows on two scenarios (M = 2, 3) whose levels are known, every one feasible but apg's episode 3, and
+    their slots: two per episode, whose DPC bounds sum to the method's level + 20 + the episode number (the
+    oracle's to 130)."""
     levels = {"random": 10.0, "sca": 110.0, "sca-direct": 80.0, "apg": 95.0, "apg-hybrid": 100.0,
               "deeplsc": 30.0, "ac2": 60.0}
-    rows = []
+    rows, slots = [], []
     for n_uavs in (2, 3):
         for method, level in levels.items():
             for run in range(1 if method in ("random", "sca", "sca-direct") else 2):
                 for episode in range(4):
-                    rows.append({"method": method, "run": run, "episode": episode, "n_uavs": n_uavs, "n_slots": 40,
-                                 "scenario_hash": f"m{n_uavs}", "status": "ok", "decide_ms": 1.0 + episode,
-                                 "sensing_ok": episode % 2 == 0,
-                                 "sum_rate": level + (episode - 1.5) * (0 if method in ("random", "sca") else 4)})
+                    rate = level + (episode - 1.5) * (0 if method in ("random", "sca") else 4)
+                    feasible = not (method == "apg" and episode == 3)
+                    keys = {"method": method, "run": run, "episode": episode, "n_uavs": n_uavs, "n_slots": 40,
+                            "scenario_hash": f"m{n_uavs}"}
+                    rows.append({**keys, "status": "ok", "decide_ms": 1.0 + episode, "sensing_ok": episode % 2 == 0,
+                                 "feasible": feasible, "sum_rate": rate, "feasible_sum_rate": rate * feasible})
+                    bound = level + 20.0 + (0 if method == "sca" else episode)
+                    slots += [{**keys, "slot": slot, "bound": bound / 2} for slot in range(2)]
+                    slots.append({**keys, "slot": 2, "bound": np.nan})  # the final positions' row
     curves = pd.DataFrame({"method": ["apg", "apg-hybrid", "deeplsc", "ac2"], "run": 0, "episode": 0})
-    return pd.DataFrame(rows), curves
+    return pd.DataFrame(rows), pd.DataFrame(slots), curves
 
 
 def test_performance_profiles_normalise_each_episode_by_random_and_the_oracle():
-    episodes, _ = synthetic_grid()
+    episodes, _, _ = synthetic_grid()
+    episodes = episodes.assign(feasible_sum_rate=episodes["sum_rate"])  # the profile of raw rates here
     scores = tables.normalised_scores(episodes)
     by = scores.groupby("method")["score"]
     assert np.allclose(by.get_group("sca"), 1.0) and np.allclose(by.get_group("random"), 0.0)
@@ -322,26 +344,36 @@ def test_performance_profiles_normalise_each_episode_by_random_and_the_oracle():
 
 
 def test_the_gap_decomposition_adds_up_to_the_oracles_lead():
-    episodes, curves = synthetic_grid()
-    gaps = tables.gap_table(episodes, curves)
-    assert len(gaps) == 4  # two scenarios × two pools
-    best = gaps.set_index("pool")["best_learner"]
-    assert set(best["any"]) == {"apg"} and set(best["model-free"]) == {"ac2"}  # apg-hybrid is never a learner
-    np.testing.assert_allclose(gaps["best_learner_rate"] + gaps["beams_gap"] + gaps["trajectory_gap"], gaps["sca"])
-    np.testing.assert_allclose(gaps["beams_gap"] + gaps["trajectory_gap"], gaps["total_gap"])
-    free = gaps[gaps["pool"] == "model-free"].iloc[0]
-    assert free["beams_gap"] == pytest.approx(20.0) and free["trajectory_gap"] == pytest.approx(30.0)
-    assert free["beams_share_%"] == pytest.approx(40.0) and free["hybrid_recovers_%"] == pytest.approx(200 / 3)
+    episodes, slots, _ = synthetic_grid()
+    terms = tables.gap_terms(episodes, slots)
+    paired = terms[terms["paired"]]
+    # harness §6: flights + beams is the oracle's lead on every paired episode, exactly.
+    np.testing.assert_allclose(paired["flights"] + paired["beams"], paired["lead"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(paired["lead"], paired["oracle_rate"] - paired["rate"], rtol=0, atol=1e-9)
+    apg = terms[(terms["method"] == "apg") & (terms["scenario_hash"] == "m2")].set_index(["run", "episode"])
+    assert not apg.loc[(0, 3), "paired"] and np.isnan(apg.loc[(0, 3), "lead"])  # infeasible: counted apart
+    # apg on episode 1, run 0: rate 95 − 2 = 93 on a bound of 95 + 20 + 1 = 116; the oracle 110 on 130.
+    assert apg.loc[(0, 1), "flights"] == pytest.approx(14.0) and apg.loc[(0, 1), "beams"] == pytest.approx(3.0)
+    table = tables.gap_table(episodes, slots).set_index(["n_uavs", "method"])
+    assert table.loc[(2, "apg"), ["episodes", "paired", "method_infeasible", "oracle_infeasible"]].tolist() == \
+        [8, 6, 2, 0]
+    assert table.loc[(2, "apg"), "lead"] == pytest.approx(paired[(paired["method"] == "apg") & (
+        paired["scenario_hash"] == "m2")]["lead"].mean())
+    assert table.loc[(2, "apg-hybrid"), "beats_oracle"] == 0 and "sca" not in table.index.get_level_values(1)
+    # The terms are means over the same paired episodes, so they add up in the table too.
+    np.testing.assert_allclose(table["flights"] + table["beams"], table["lead"], atol=1e-9)
 
 
 def test_rate_against_decision_time_takes_medians_and_per_run_training_time():
-    episodes, _ = synthetic_grid()
+    episodes, _, _ = synthetic_grid()
     base = episodes[episodes["scenario_hash"] == "m2"]
     table = tables.decision_table(base, {("m2", "ac2"): 30.0}).set_index("method")
     assert table.loc["ac2", "decide_ms_median"] == pytest.approx(2.5)
     assert table.loc["ac2", "sum_rate_mean"] == pytest.approx(60.0)
     assert table.loc["ac2", "train_s_per_run"] == pytest.approx(15.0)  # 2 runs
-    assert table.loc["ac2", "sensing_ok_%"] == pytest.approx(50.0)
+    assert table.loc["apg", "feasible_%"] == pytest.approx(75.0)
+    # apg's episode 3 (rate 101 in both runs) scores 0: (89 + 93 + 97 + 0) / 4.
+    assert table.loc["apg", "feasible_sum_rate_mean"] == pytest.approx(279 / 4)
 
 
 def test_sample_efficiency_follows_the_val_checkpoints_of_the_smoke_runs(built):
@@ -356,18 +388,22 @@ def test_sample_efficiency_follows_the_val_checkpoints_of_the_smoke_runs(built):
         assert last["episodes"] == pytest.approx(final["val_after_episodes"].mean())
         assert last["val_sum_rate_min"] <= last["val_sum_rate_mean"] <= last["val_sum_rate_max"]
     gaps = pd.read_csv(out / "gap_decomposition.csv")
-    np.testing.assert_allclose(gaps["best_learner_rate"] + gaps["beams_gap"] + gaps["trajectory_gap"], gaps["sca"])
+    paired = gaps[gaps["paired"] > 0]
+    np.testing.assert_allclose(paired["flights"] + paired["beams"], paired["lead"], atol=1e-9)
+    assert (gaps["paired"] + gaps["method_infeasible"] <= gaps["episodes"]).all()
 
 
 def test_the_pairwise_questions_report_both_means_and_the_probability_of_improvement():
-    episodes, _ = synthetic_grid()
+    episodes, _, _ = synthetic_grid()
     base = episodes[episodes["scenario_hash"] == "m2"].assign(episode_hash=lambda f: "e" + f["episode"].astype(str))
     table = tables.question_table(base, claims.Bootstrap())
     # Of the questions, only those whose two methods ran.
     assert list(zip(table["a"], table["b"])) == [("apg", "sca-direct"), ("apg-hybrid", "sca-direct"),
                                                  ("sca", "apg-hybrid")]
     row = table.iloc[0]
-    assert row["sum_rate_a"] == pytest.approx(95.0) and row["ratio"] == pytest.approx(95.0 / 80.0)
-    # On every episode both of apg's runs beat sca-direct's one (95 + 4 (e − 1.5) against 80 + 4 (e − 1.5)).
+    assert row["feasible_%_a"] == pytest.approx(75.0) and row["feasible_sum_rate_a"] == pytest.approx(279 / 4)
+    assert row["ratio"] == pytest.approx(279 / 4 / 80.0)
+    # On episodes 0–2 both of apg's runs beat sca-direct's one (95 + 4 (e − 1.5) against 80 + 4 (e − 1.5)); on
+    # episode 3 apg broke a constraint and scores 0, below sca-direct's 86.
     expected = claims.probability_of_improvement(base, "apg", "sca-direct").probability
-    assert row["p_a_beats_b"] == pytest.approx(expected) and row["p_a_beats_b"] == pytest.approx(1.0)
+    assert row["p_a_beats_b"] == pytest.approx(expected) and row["p_a_beats_b"] == pytest.approx(0.75)
