@@ -18,6 +18,7 @@ mission alone.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -26,9 +27,8 @@ import numpy as np
 from lscbench.model.constraints import collision_violations, speed_met
 from lscbench.model.mobility import straight_flight_path
 from lscbench.model.scenario import Scenario
+from solvers.trajectory import MARGIN, speed_constraints
 
-# IPOPT meets constraints to its tolerance; tightening them by this much keeps the harness's checks exact.
-MARGIN = 1e-7
 RESTARTS = 6
 """Restarts from bent straight flights after a first solve that the checks reject."""
 BEND_SEED = 0
@@ -76,13 +76,8 @@ class DirectFlightNLP:
             for m in range(M):
                 (ux, uy), i = pos(t, m), (t * M + m) * 2
                 objective += (ux - straight[i]) ** 2 + (uy - straight[i + 1]) ** 2
-        speed2 = (s.uav_speed * (1 - MARGIN)) ** 2
         dmin2 = (s.d_min * (1 + MARGIN)) ** 2
-        g = []
-        for t in range(T):
-            for m in range(M):
-                (x0, y0), (x1, y1) = pos(t, m), pos(t + 1, m)
-                g.append((x1 - x0) ** 2 + (y1 - y0) ** 2 - speed2)
+        g = speed_constraints(pos, s)
         for t in range(1, T):
             for m in range(M):
                 xm, ym = pos(t, m)
@@ -103,15 +98,10 @@ class DirectFlightNLP:
         return positions
 
 
-_COMPILED: dict[str, DirectFlightNLP] = {}
-
-
+@functools.cache  # a Scenario is a frozen dataclass: equal scenarios share one compiled NLP
 def direct_flight_nlp(scenario: Scenario) -> DirectFlightNLP:
-    """The cached NLP of ``scenario`` (built once per scenario)."""
-    key = scenario.content_hash()
-    if key not in _COMPILED:
-        _COMPILED[key] = DirectFlightNLP(scenario)
-    return _COMPILED[key]
+    """The NLP of ``scenario``, built once per scenario."""
+    return DirectFlightNLP(scenario)
 
 
 def direct_flights(uav_start: np.ndarray, uav_end: np.ndarray, scenario: Scenario) -> DirectFlights:

@@ -59,6 +59,18 @@ def symbolic_sum_rate(u, W_re, W_im, scenario: Scenario):
     return rate
 
 
+def speed_constraints(pos, scenario: Scenario) -> list:
+    """The rows g ≤ 0 of ‖u_m(t+1) − u_m(t)‖² ≤ (v (1 − MARGIN))² for every slot t and UAV m, slot by slot, as
+    CasADi expressions; pos(t, m) gives u_m(t) as an (x, y) pair."""
+    speed2 = (scenario.uav_speed * (1 - MARGIN)) ** 2
+    rows = []
+    for t in range(scenario.n_slots):
+        for m in range(scenario.n_uavs):
+            (x0, y0), (x1, y1) = pos(t, m), pos(t + 1, m)
+            rows.append((x1 - x0) ** 2 + (y1 - y0) ** 2 - speed2)
+    return rows
+
+
 class TrajectoryNLP:
     """The compiled NLP for one scenario."""
 
@@ -89,13 +101,8 @@ class TrajectoryNLP:
             Wi = ca.reshape(W_im[block], K, N).T
             objective += symbolic_sum_rate([pos(t, m) for m in range(M)], Wr, Wi, s)
 
-        speed2 = (s.uav_speed * (1 - MARGIN)) ** 2
         dmin2 = (s.d_min * (1 + MARGIN)) ** 2
-        g = []
-        for t in range(T):
-            for m in range(M):
-                (x0, y0), (x1, y1) = pos(t, m), pos(t + 1, m)
-                g.append((x1 - x0) ** 2 + (y1 - y0) ** 2 - speed2)
+        g = speed_constraints(pos, s)
         for t in range(1, T):
             qx, qy, qz = target[3 * t], target[3 * t + 1], target[3 * t + 2]
             for m in range(M):
