@@ -15,7 +15,7 @@ from lscbench.harness.results import UNITS, write_csv
 from lscbench.harness.stats import Bootstrap, to_markdown
 from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.profiles import PROFILES, get_profile
-from paper_figs import claims, data, figures, tables
+from paper_figs import claims, data, figures, report, tables
 
 FIELD_LABELS = {"n_uavs": "number of UAVs M", "n_slots": "time slots per flight T"}
 FIGURE_NAMES = {"n_uavs": ("fig5_sum_rate_vs_n_uavs", "table3_constraints_vs_n_uavs", "Table III"),
@@ -79,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
             for suffix in SUFFIXES:
                 (out / stem).with_suffix(suffix).unlink(missing_ok=True)
         written, skipped = build_outputs(results, base, args, out, runs)
+        if args.out is None:  # the published outputs: the report quotes them (a custom --out is not published)
+            written += write_report(out.parent, skipped)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -89,6 +91,19 @@ def main(argv: list[str] | None = None) -> int:
     print(f"paper_figs: {len(written)} files in {out} from {', '.join(map(str, directories))} "
           f"({time.perf_counter() - started:.1f} s)")
     return status
+
+
+def write_report(root: Path, skipped: list[str]) -> list[Path]:
+    """REPORT.md beside ``root`` (``paper_figs/out``), rendered from its template and the tables of both
+    profiles under ``root``; skipped, with the reason, when a table it quotes is missing."""
+    try:
+        text = report.render_report(root)
+    except report.ReportError as exc:
+        skipped.append(f"REPORT.md: {exc}")
+        return []
+    path = root.parent / "REPORT.md"
+    write_text(path, text)
+    return [path]
 
 
 def run_comparisons(args, root: Path) -> int:

@@ -80,6 +80,7 @@ def summary_rows() -> pd.DataFrame:
                          "status": "ok", "sum_rate": rate, "feasible": ok, "feasible_sum_rate": rate * ok,
                          "mission_ok": True, "sensing_ok": True, "power_ok": True, "speed_ok": True,
                          "n_collisions": 0 if ok else 2, "min_uav_distance_m": 12.0 if ok else 4.0,
+                         "min_target_distance_m": 30.0,
                          "bf_efficiency": 0.5, "sensing_snr_db": 1.5, "decide_ms": 1.0, "solver_warnings": 0})
     return pd.DataFrame(rows)
 

@@ -137,8 +137,8 @@ def summary_table(
     IQM of the feasible sum-rate over runs × episodes, with the IQM's bootstrap interval (``iqm_interval``); the
     mean sum_rate over all episodes and over the feasible ones; the normalised score (F − F_random) /
     (F_oracle − F_random) of the mean feasible sum-rate F, and F as a share of the oracle's (``of_oracle``), where
-    the scenario has both; mean bf_efficiency and sensing_snr_db; the worst UAV–UAV distance (m) and the mean
-    number of violations per episode; median decide_ms; total training seconds, and what training used where the
+    the scenario has both; mean bf_efficiency and sensing_snr_db; the worst UAV–UAV and UAV–target distances (m)
+    and the mean number of violations per episode; median decide_ms; total training seconds, and what training used where the
     records say; the counts of failed episodes and of slots whose solver reported a warning.
     """
     rows = []
@@ -168,6 +168,7 @@ def summary_table(
             "bf_efficiency": ok["bf_efficiency"].mean(),
             "sensing_snr_db": ok["sensing_snr_db"].mean(),
             "min_uav_distance_m": ok["min_uav_distance_m"].min(),
+            "min_target_distance_m": ok["min_target_distance_m"].min(),
             "violations_mean": ok["n_collisions"].mean(),
             "decide_ms_median": ok["decide_ms"].median(),
             "train_s": train_s.get((scenario_hash, method), 0.0),
