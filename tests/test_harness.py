@@ -71,8 +71,8 @@ def test_probability_of_improvement_matches_pair_counting(rng):
         a = group.loc[group["method"] == "a", "sum_rate"].to_numpy()
         b = group.loc[group["method"] == "b", "sum_rate"].to_numpy()
         counted.append(np.mean([(x > y) + 0.5 * (x == y) for x in a for y in b]))
-    ab = probability_of_improvement(frame, "a", "b")
-    ba = probability_of_improvement(frame, "b", "a")
+    ab = probability_of_improvement(frame, "a", "b", metric="sum_rate")
+    ba = probability_of_improvement(frame, "b", "a", metric="sum_rate")
     assert ab.probability == pytest.approx(np.mean(counted), abs=1e-12)
     assert ab.probability + ba.probability == pytest.approx(1.0, abs=1e-12)
     assert ab.low <= ab.probability <= ab.high and ab.episodes == 6
