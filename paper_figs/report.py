@@ -139,17 +139,21 @@ def base_table(tables: Tables, profile: str) -> str:
     return markdown_table(frame, BASE_COLUMNS)
 
 
+GRID_CELL = (("feasible_%", ".0f"), ("collision_free_%", ".0f"), ("feasible_sum_rate_mean", ".1f"))
+"""A cell of the grid tables: feasible %, collision-free %, mean feasible sum-rate."""
+
+
 def grid_table(tables: Tables, figure: str, field: str) -> str:
-    """Per method, feasible % and mean feasible sum-rate at each value of ``field`` (Fig. 5 or 6's table)."""
+    """Per method, at each value of ``field`` (Fig. 5 or 6's table): feasible %, collision-free % and the mean
+    feasible sum-rate."""
     frame = tables[f"quick/{figure}"]
     values = sorted(frame[field].unique())
     methods = list(dict.fromkeys(frame["method"]))
-    lines = ["| method | " + " | ".join(f"{field} = {v}: feasible %, F" for v in values) + " |",
-             "|---|" + "---|" * len(values)]
+    lines = ["| method | " + " | ".join(f"{field} = {v}" for v in values) + " |", "|---|" + "---|" * len(values)]
     for method in methods:
         rows = frame[frame["method"] == method].set_index(field)
-        cells = [f"{formatted(rows.loc[v, 'feasible_%'], '.0f')} %, {formatted(rows.loc[v, 'feasible_sum_rate_mean'], '.1f')}"
-                 if v in rows.index else "not run" for v in values]
+        cells = [" / ".join(formatted(rows.loc[v, column], spec) for column, spec in GRID_CELL) if v in rows.index
+                 else "not run" for v in values]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
