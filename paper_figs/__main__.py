@@ -233,7 +233,7 @@ def beyond_paper(results: data.Results, base: Scenario, episodes: pd.DataFrame, 
                            ).drop_duplicates(data.KEYS["slots"])
     gaps = tables.gap_table(grid, grid_slots)
     base_gaps = gaps[(gaps["n_uavs"] == base.n_uavs) & (gaps["n_slots"] == base.n_slots)]
-    if len(gaps) and (base_gaps["paired"] > 0).any():
+    if (base_gaps["paired"] > 0).any():
         written += figures.save(figures.gap_decomposition(base_gaps), out / "gap_decomposition")
     else:
         skipped.append("gap_decomposition figure: no method and oracle both feasible on an episode of the base "

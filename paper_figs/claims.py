@@ -78,6 +78,14 @@ def mean_rate(episodes: pd.DataFrame, method: str, metric: str = HEADLINE) -> fl
     return float(rows[metric].mean()) if len(rows) else float("nan")
 
 
+def relative_gain(better: float, worse: float) -> float:
+    """better / worse − 1; where ``worse`` scores 0 (its episodes all broke a constraint), 0 for a tie at 0 and
+    +inf for any better score."""
+    if worse > 0:
+        return better / worse - 1
+    return 0.0 if better == 0 else float("inf")
+
+
 def raw_text(episodes: pd.DataFrame, *names: str) -> str:
     """'raw a vs b bps/Hz': the methods' mean sum_rate whatever constraints they broke, for context."""
     return "raw " + " vs ".join(f"{mean_rate(episodes, m, 'sum_rate'):.2f}" for m in names) + " bps/Hz"
@@ -115,7 +123,7 @@ def relative_claims(episodes: pd.DataFrame, runs: str, boot: Bootstrap) -> list[
         if not (np.isfinite(a) and np.isfinite(b)):
             claims.append(Claim(wording, f"{paper:+.2%}", "—", UNMEASURED))
             continue
-        gain = a / b - 1 if b > 0 else (0.0 if a == 0 else float("inf"))
+        gain = relative_gain(a, b)
         direction, text = clearly(episodes, better, worse, boot)
         if direction > 0 and gain > 0:  # the runs' ordering and the means must both agree with the paper
             verdict = REPRODUCED if 0.5 <= gain / paper and (at_least or gain / paper <= 2) else DIRECTION
@@ -238,7 +246,7 @@ def every_point_claim(episodes: pd.DataFrame, runs: str, boot: Bootstrap) -> lis
         rows = episodes[episodes["n_slots"] == value]
         a, b = mean_rate(rows, "deeplsc"), mean_rate(rows, "deeplsc-cer")
         if np.isfinite(a) and np.isfinite(b):
-            gains[value] = a / b - 1 if b > 0 else (0.0 if a == 0 else float("inf"))
+            gains[value] = relative_gain(a, b)
             clear[value] = clearly(rows, "deeplsc", "deeplsc-cer", boot)[0] > 0
     text = ", ".join(f"{g:+.1%}{'' if clear[v] else ' (unclear)'} at T={v}" for v, g in gains.items()) or "—"
     if any(g <= paper or not clear[v] for v, g in gains.items()):

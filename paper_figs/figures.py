@@ -186,7 +186,8 @@ def sample_efficiency(table: pd.DataFrame, reference: dict[str, float]) -> plt.F
 
 def performance_profiles(profile: pd.DataFrame, scenarios: dict[str, int]) -> plt.Figure:
     """Performance profiles: per method, the share of its (scenario, run, episode) normalised scores
-    (F − F_random) / (F_sca − F_random) of the feasible sum-rate F at least τ; ``scenarios`` gives each method's scenario count.
+    (F − F_random) / (F_sca − F_random) of the feasible sum-rate F at least τ; ``scenarios`` gives each method's
+    scenario count.
 
     profile: ``paper_figs.tables.performance_profile`` rows.
     """

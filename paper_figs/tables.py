@@ -54,15 +54,16 @@ def versus_table(episodes: pd.DataFrame, slots: pd.DataFrame, field: str | None,
     table = summary_table(ordered, train_s or {}, by, boot)
     if train_s is None:
         table = table.drop(columns=["train_s"])
-    scenario_of = dict(zip(ordered[by[0]] if by else [None] * len(ordered), ordered["scenario_hash"]))
-    hashes = [scenario_of[v] for v in (table[field] if field else [None] * len(table))]
+    if field:
+        hash_of = dict(zip(ordered[field], ordered["scenario_hash"]))
+        hashes = [hash_of[value] for value in table[field]]
+    else:
+        hashes = [ordered["scenario_hash"].iloc[0]] * len(table)
     bound = oracle_bound(slots)
     table["dpc_bound_oracle"] = [bound.get(h, np.nan) for h in hashes]
     level = {h: m for h, label, m in zip(hashes, table["method"], table["feasible_sum_rate_mean"])
              if label == DIRECT}
     table["of_sca_direct"] = [m / level.get(h, np.nan) for h, m in zip(hashes, table["feasible_sum_rate_mean"])]
-    if "of_oracle" not in table:
-        table["of_oracle"] = np.nan
     return table
 
 

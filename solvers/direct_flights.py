@@ -134,7 +134,8 @@ def direct_flights(uav_start: np.ndarray, uav_end: np.ndarray, scenario: Scenari
     return DirectFlights(positions, violations == 0, deviation)
 
 
-def direct_flight_paths(uav_start: np.ndarray, uav_end: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+def direct_flight_paths(uav_start: np.ndarray, uav_end: np.ndarray, scenario: Scenario
+                        ) -> tuple[np.ndarray, np.ndarray]:
     """Direct flights of E missions: uav_start, uav_end (E, M, 2) m → positions (E, T+1, M, 2) m and whether each
     was found collision-free, bool (E,)."""
     flights = [direct_flights(a, b, scenario) for a, b in zip(uav_start, uav_end)]

@@ -118,10 +118,6 @@ def probability_of_improvement(
     return Improvement(x, y, float(values.mean()), low, high, int(values.size))
 
 
-TRAINING_USE = ("train_episodes", "simulated_episodes", "gradient_steps")
-"""What a learner's training used (harness §1), summed into the table where the records carry it."""
-
-
 def summary_table(
     episodes: pd.DataFrame,
     train_s: dict[tuple[str, str], float],
@@ -137,9 +133,9 @@ def summary_table(
     IQM of the feasible sum-rate over runs × episodes, with the IQM's bootstrap interval (``iqm_interval``); the
     mean sum_rate over all episodes and over the feasible ones; the normalised score (F − F_random) /
     (F_oracle − F_random) of the mean feasible sum-rate F, and F as a share of the oracle's (``of_oracle``), where
-    the scenario has both; mean bf_efficiency and sensing_snr_db; the worst UAV–UAV and UAV–target distances (m)
-    and the mean number of violations per episode; median decide_ms; total training seconds, and what training used where the
-    records say; the counts of failed episodes and of slots whose solver reported a warning.
+    the scenario has both (NaN without an oracle); mean bf_efficiency and sensing_snr_db; the worst UAV–UAV and
+    UAV–target distances (m) and the mean number of violations per episode; median decide_ms; total training
+    seconds; the counts of failed episodes and of slots whose solver reported a warning.
     """
     rows = []
     for (scenario_hash, method), group in episodes.groupby(["scenario_hash", "method"], sort=False):
@@ -173,9 +169,6 @@ def summary_table(
             "decide_ms_median": ok["decide_ms"].median(),
             "train_s": train_s.get((scenario_hash, method), 0.0),
         })
-        for name in TRAINING_USE:
-            if name in group:
-                row[name] = group.drop_duplicates("run")[name].sum()
         row["errors"] = int((group["status"] != "ok").sum())
         if "solver_warnings" in group:  # slots whose solver said "inaccurate" or failed (older results lack it)
             row["solver_warnings"] = int(group["solver_warnings"].sum())
@@ -191,9 +184,8 @@ def summary_table(
             if "random" in means and means[oracle[0]] != means["random"]:
                 table.loc[index, "score"] = (table.loc[index, "feasible_sum_rate_mean"] - means["random"]) / (
                     means[oracle[0]] - means["random"])
-    for column in ("score", "of_oracle"):
-        if table[column].isna().all():
-            table = table.drop(columns=column)
+    if table["score"].isna().all():
+        table = table.drop(columns="score")
     order = {h: i for i, h in enumerate(dict.fromkeys(table["_scenario"]))}
     table = table.assign(_order=table["_scenario"].map(order)).sort_values(
         ["_order", "feasible_sum_rate_mean"], ascending=[True, False], kind="stable", na_position="last")
@@ -220,6 +212,7 @@ def terminal_table(table: pd.DataFrame, by: list[str] = ()) -> str:
                       number(row["decide_ms_median"], 2), number(row["train_s"], 0)])
     widths = [max(len(cells[i]) for cells in [header, *lines]) for i in range(len(header))]
     text_columns = len(by) + 1  # scenario values and the method name read left-aligned
+
     def render(cells: list[str]) -> str:
         return "  ".join(c.ljust(w) if i < text_columns else c.rjust(w)
                          for i, (c, w) in enumerate(zip(cells, widths))).rstrip()
