@@ -13,6 +13,7 @@ its own generators from the training seed (its API has no generator argument).
 
 from __future__ import annotations
 
+import copy
 import importlib
 import importlib.util
 from dataclasses import dataclass, field
@@ -111,7 +112,7 @@ class SB3Method(CausalMethod):
 
         episodes = make_episodes(scenario, context.training_episodes, seed=context.seed, split="train")
         env = self.make_env(scenario, episodes, on_episode)
-        kwargs = dict(self.learner.kwargs)
+        kwargs = copy.deepcopy(self.learner.kwargs)  # SB3 writes into policy_kwargs (SAC adds use_sde)
         if "n_steps" in kwargs:
             kwargs["n_steps"] = rollout_slots(context.training_episodes, scenario.n_slots, kwargs["n_steps"])
             # the largest mini-batch up to the configured one that divides the rollout (no truncated batch)
