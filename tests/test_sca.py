@@ -4,7 +4,7 @@ import pytest
 from lscbench import Scenario, channel_vector, sinr
 from lscbench.model.channel import uav_channels
 from lscbench.model.signal import max_sensing_snr, scale_to_power, sum_rate, total_power
-from solvers.dpc import dpc_sum_capacity
+from solvers.dpc import dpc_sum_capacities, dpc_sum_capacity
 from solvers.sca import SlotData, solve_slot
 
 
@@ -83,6 +83,7 @@ def test_dpc_bound_dominates_sca_and_random_beams(default_results):
     for Hc, hs, lam, r in results:
         bound = dpc_sum_capacity(Hc, s)
         assert bound >= r.rate * (1 - 1e-7)
+        assert dpc_sum_capacities(Hc[None], s)[0] >= r.rate  # the certified bound needs no solver slack
         shape = (50, s.n_antennas, s.n_uavs + s.n_antennas)
         W = scale_to_power(rng.standard_normal(shape) + 1j * rng.standard_normal(shape), s.p_max_w)
         assert np.all(sum_rate(Hc, W, s.noise_uav_w) <= bound)
@@ -96,14 +97,51 @@ def small_scenario(**fields):
     )
 
 
-def test_problems_are_dpp_and_compiled_once_per_shape():
-    from solvers import dpc, sca
+# Solves one slot in a new interpreter, so its SCA problem is compiled afresh: channels in, results out, as .npy.
+FRESH_SOLVE = """
+import sys
+import numpy as np
+from lscbench import Scenario
+from solvers.sca import solve_slot
+Hc, hs = np.load(sys.argv[1]), np.load(sys.argv[2])
+r = solve_slot(Hc, hs, Scenario.preset("default").replace(n_uavs=1), lam=0.0)
+np.save(sys.argv[3], np.array([r.rate, r.snr, r.objective, r.iterations]))
+"""
 
-    assert sca.compiled_problem(6, 4) is sca.compiled_problem(6, 4)
-    assert sca.compiled_problem(6, 4).problem.is_dcp(dpp=True)
-    s = Scenario.preset("default")
-    Hc, _ = random_slots(s, 1, seed=6)[0]
-    dpc_sum_capacity(Hc, s)
-    compiled = dpc._COMPILED[(6, 4)]
-    dpc_sum_capacity(Hc, s)
-    assert dpc._COMPILED[(6, 4)] is compiled and compiled.problem.is_dcp(dpp=True)
+
+def test_reused_compiled_problem_gives_the_answer_of_a_fresh_one(tmp_path):
+    """The SCA problem is compiled once per shape and re-solved through its parameters (DPP): a slot solved after
+    another of the same shape with a different weight and SNR target must give what a freshly compiled problem
+    gives, so no parameter value of the earlier solve leaks into the later one. One UAV without sensing reaches
+    the closed-form capacity, which a leaked weight or target (power spent on sensing) would cost."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from solvers import sca
+
+    s = Scenario.preset("default").replace(n_uavs=1)
+    assert sca.compiled_problem(s.n_antennas, 1) is sca.compiled_problem(s.n_antennas, 1)
+    (Ha, hsa), (Hb, hsb) = random_slots(s, 2, seed=7)
+    target = 0.8 * float(max_sensing_snr(hsa, s.p_max_w, s.noise_gbs_w, s.sensing_gain_lin))
+
+    first = solve_slot(Ha, hsa, s, lam=3.0, snr_target=target)  # sets every parameter to values B must not see
+    assert first.status in ("optimal", "optimal_inaccurate") and first.snr >= target * (1 - 1e-6)
+    reused = solve_slot(Hb, hsb, s, lam=0.0)
+    again = solve_slot(Ha, hsa, s, lam=3.0, snr_target=target)  # and back: B's values must not stay either
+
+    paths = [tmp_path / name for name in ("Hc.npy", "hs.npy", "out.npy")]
+    np.save(paths[0], Hb)
+    np.save(paths[1], hsb)
+    root = Path(__file__).resolve().parents[1]
+    subprocess.run([sys.executable, "-c", FRESH_SOLVE, *map(str, paths)], cwd=root, check=True, timeout=300)
+    rate, snr, objective, iterations = np.load(paths[2])
+
+    assert reused.status in ("optimal", "optimal_inaccurate")
+    assert reused.iterations == iterations
+    assert reused.rate == pytest.approx(rate, rel=1e-9)
+    assert reused.snr == pytest.approx(snr, rel=1e-9)
+    assert reused.objective == pytest.approx(objective, rel=1e-9)
+    capacity = np.log2(1 + s.p_max_w * np.sum(np.abs(Hb) ** 2) / s.noise_uav_w)
+    assert reused.rate == pytest.approx(capacity, rel=1e-4)
+    assert again.objective == pytest.approx(first.objective, rel=1e-9) and again.snr == pytest.approx(first.snr)
