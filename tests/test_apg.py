@@ -16,7 +16,7 @@ from lscbench.harness.evaluate import Unit, run_unit
 from lscbench.model.constraints import collided_moves
 from lscbench.model.record import episode_record
 from lscbench.model.scenario import ConfigError
-from lscbench.profiles import Profile
+from lscbench.profiles import PROFILES, Profile
 
 TINY = ["--set", "n_antennas=3", "--set", "n_uavs=3", "--set", "n_slots=8", "--set", "uav_speed=50"]
 
@@ -94,7 +94,7 @@ def test_apg_beats_random_fivefold_on_a_small_scenario():
     learned_rate = np.mean([r["sum_rate"] for r in learned.episodes])
     assert learned_rate >= 5 * np.mean([r["sum_rate"] for r in baseline.episodes])
     assert all(r["mission_ok"] for r in learned.episodes)
-    assert len(learned.curves) == SCHEMES["apg"].gradient_steps
+    assert len(learned.curves) == SCHEMES["apg"].for_train_episodes(200).gradient_steps == 267
     first, last = (np.mean([c["sum_rate"] for c in part]) for part in (learned.curves[:20], learned.curves[-20:]))
     assert last > first
 
@@ -145,6 +145,17 @@ def test_a_saved_apg_policy_loads_and_acts_identically(tmp_path):
         a, b = (rollout(x.actor, s, episodes) for x in (agent, restored))
     torch.testing.assert_close(a.W, b.W, rtol=0, atol=0)
     torch.testing.assert_close(a.positions, b.positions, rtol=0, atol=0)
+
+
+def test_apg_steps_scale_down_with_the_profile_and_no_other_learner_changes():
+    apg, hybrid = SCHEMES["apg"], SCHEMES["apg-hybrid"]
+    assert [apg.for_train_episodes(PROFILES[p].training_episodes).gradient_steps for p in PROFILES] == [27, 400, 400]
+    assert hybrid.for_train_episodes(20).gradient_steps == 10 and apg.for_train_episodes(1).gradient_steps == 2
+    assert dataclasses.replace(apg, gradient_steps=1).for_train_episodes(1).gradient_steps == 1
+    assert SCHEMES["deeplsc"].for_train_episodes(20) == SCHEMES["deeplsc"]
+    assert apg.for_train_episodes(20) == dataclasses.replace(apg, gradient_steps=27)  # nothing else changes
+    learned = run_unit(Unit("apg", 0, small_scenario(), 1, 0, PROFILES["smoke"]))
+    assert len(learned.curves) == 27 and {c["batch_episodes"] for c in learned.curves} == {apg.batch_episodes}
 
 
 def test_apg_config_rejects_bad_values():

@@ -6,11 +6,16 @@ A scheme is a configuration of the one core (``SCHEMES``), never a copy of it.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from lscbench.encoding import Formulation
 from lscbench.model.reward import RewardConfig
 from lscbench.model.scenario import ConfigError, Scenario
+from lscbench.profiles import PROFILES
+
+APG_REFERENCE_TRAIN_EPISODES = PROFILES["quick"].training_episodes
+"""The distinct train episodes at which APG's ``gradient_steps`` hold as configured."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +76,8 @@ class AgentConfig:
     updates_per_episode: int = 1
     """Updates after every training episode (Algorithm 1)."""
     gradient_steps: int = 400
-    """APG: Adam steps, each on ``batch_episodes`` train episodes drawn with replacement from the profile's."""
+    """APG: Adam steps, each on ``batch_episodes`` train episodes drawn with replacement from the profile's, at
+    the ``quick`` profile's number of train episodes (``for_train_episodes`` scales it to a smaller profile)."""
     beams: str = "actor"
     """APG: the beams come from the ``actor`` or, with learned headings only, from the per-slot ``engine``."""
     collision_sharpness: float = 3.0
@@ -116,6 +122,19 @@ class AgentConfig:
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"{name}: must be a number in (0, inf), got {getattr(self, name)!r}")
         self.reward()
+
+    def for_train_episodes(self, train_episodes: int) -> "AgentConfig":
+        """The configuration trained on ``train_episodes`` distinct train episodes.
+
+        APG's ``gradient_steps`` were chosen at ``quick``'s 300; a profile with fewer distinct episodes takes
+        proportionally fewer steps (at least one), so that ``smoke`` checks the machinery in seconds instead of
+        playing quick's 25 600 rollouts over 20 episodes. A larger profile keeps the steps: its budget of simulated
+        episodes stays the learner's own hyperparameter (methods.md §9). DDPG and AC2 play each episode once.
+        """
+        if self.algorithm != "apg" or train_episodes >= APG_REFERENCE_TRAIN_EPISODES:
+            return self
+        steps = math.ceil(self.gradient_steps * train_episodes / APG_REFERENCE_TRAIN_EPISODES)
+        return dataclasses.replace(self, gradient_steps=max(1, steps))
 
     def design(self, scenario: Scenario) -> Scenario:
         """``scenario`` with Γ_min raised by ``snr_margin_db``: the requirement APG's training return and

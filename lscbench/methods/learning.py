@@ -44,12 +44,12 @@ class LearningMethod(CausalMethod):
         return SCHEMES[cls.name]
 
     def agent_config(self, scenario: Scenario) -> AgentConfig:
-        """The configuration this method trains with on ``scenario``."""
+        """The configuration this method trains with on ``scenario`` at quick's number of train episodes."""
         return self.config()
 
     def training_records(self, training_episodes: int) -> int:
         """How many training records ``fit`` reports: one per train episode, or one per APG gradient step."""
-        config = self.config()
+        config = self.config().for_train_episodes(training_episodes)
         return config.gradient_steps if config.algorithm == "apg" else training_episodes
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
@@ -60,7 +60,7 @@ class LearningMethod(CausalMethod):
         beams of APG's training rollouts when the config's come from the engine."""
         from lscbench.agents import train_agent  # torch loads here, not when the methods are listed
 
-        config = self.agent_config(scenario)
+        config = self.agent_config(scenario).for_train_episodes(context.training_episodes)
         episodes = make_episodes(scenario, context.training_episodes, seed=context.seed, split="train")
         every = max(1, self.training_records(context.training_episodes) // VAL_CHECKPOINTS)
         # apg-hybrid's actor beams are not the ones it plays: a val score of them would describe another policy.
