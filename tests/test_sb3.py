@@ -1,7 +1,9 @@
 """The Stable-Baselines3 reference learners (methods.md §9): refused without the extra, trained on the profile's
-train episodes in order and for exactly its budget, recorded per episode, deterministic, and fed at evaluation
-the observation the wrapped env gave them in training."""
+train episodes in order and for exactly its budget (past the off-policy learners' learning_starts, so that SB3 takes
+gradient steps and the weights move), recorded per episode, deterministic, and fed at evaluation the observation
+the wrapped env gave them in training."""
 
+import importlib
 import importlib.util
 
 import numpy as np
@@ -10,7 +12,7 @@ import pytest
 from lscbench import Scenario, compare, make_episodes, methods
 from lscbench.harness.evaluate import Unit, run_unit
 from lscbench.methods.base import SlotState
-from lscbench.methods.sb3 import SB3Policy, rollout_slots
+from lscbench.methods.sb3 import SETTINGS, SB3Policy, rollout_slots
 from lscbench.model.channel import uav_channels
 from lscbench.profiles import Profile
 
@@ -36,19 +38,51 @@ def test_without_the_extra_a_learner_is_refused_before_any_work(tmp_path, monkey
     assert not out.exists()
 
 
+def budget(method: str, s: Scenario) -> Profile:
+    """TINY, or for an off-policy learner just past its ``learning_starts`` (methods.md §9's setting, 1000 slots):
+    before it SB3's TD3 and SAC take no gradient step at all, so a shorter budget would test a learner that never
+    learns. PPO updates after every rollout, which TINY's 120 slots complete."""
+    starts = SETTINGS[method.removeprefix("sb3-").removesuffix("-shaped")].kwargs.get("learning_starts")
+    if starts is None:
+        return TINY
+    return Profile("past-learning-starts", training_episodes=starts // s.n_slots + 1, runs=1, fit_episodes=1)
+
+
 @pytest.mark.parametrize("method", ["sb3-td3", "sb3-ppo-shaped", "sb3-recurrentppo"])
-def test_trains_on_the_train_episodes_in_order_for_exactly_the_budget(method):
+def test_trains_on_the_train_episodes_in_order_for_exactly_the_budget(method, tmp_path):
     s = small()
-    results = [run_unit(Unit(method, 0, s, 2, 0, TINY)) for _ in range(2)]
+    profile = budget(method, s)
+    units = [Unit(method, 0, s, 2, 0, profile, agents_dir=str(tmp_path)), Unit(method, 0, s, 2, 0, profile)]
+    results = [run_unit(unit) for unit in units]
     for result in results:
         assert not result.errors and [r["status"] for r in result.episodes] == ["ok", "ok"]
-    train = make_episodes(s, TINY.training_episodes, seed=0, split="train")
+    n = profile.training_episodes
+    train = make_episodes(s, n, seed=0, split="train")
     curves = results[0].curves
-    assert [r["episode"] for r in curves] == list(range(TINY.training_episodes))
-    assert [r["episode_hash"] for r in curves] == [train.hash(i) for i in range(TINY.training_episodes)]
+    assert [r["episode"] for r in curves] == list(range(n))
+    assert [r["episode_hash"] for r in curves] == [train.hash(i) for i in range(n)]
     assert all(r["mission_ok"] for r in curves)  # the straight-flight rule holds in training too
     assert [r["sum_rate"] for r in results[0].episodes] == [r["sum_rate"] for r in results[1].episodes]
     assert [r["sum_rate"] for r in curves] == [r["sum_rate"] for r in results[1].curves]
+
+    # The trained model, as the harness saved it, learned: SB3's own counters and its weights, not our records.
+    learner = methods.get(method)
+    algorithm = getattr(importlib.import_module(learner.learner.module), learner.learner.algorithm)
+    trained = algorithm.load(tmp_path / units[0].label / "model.zip", device="cpu")
+    budget_slots = n * s.n_slots
+    assert trained.num_timesteps == budget_slots
+    if hasattr(trained, "learning_starts"):  # off-policy: one gradient step per slot after learning_starts
+        assert (trained.train_freq.frequency, trained.gradient_steps) == (1, 1)
+        assert trained._n_updates == budget_slots - trained.learning_starts > 0
+    else:  # on-policy: n_epochs passes over every full rollout
+        assert trained._n_updates == trained.n_epochs * (budget_slots // trained.n_steps) > 0
+    # The seeded initial weights, rebuilt by SB3 itself: every tensor of the policy has moved from them.
+    env = learner.make_env(s, train, lambda record: None)
+    fresh = algorithm(trained.policy_class, env, seed=trained.seed, policy_kwargs=trained.policy_kwargs,
+                      **({"buffer_size": 1} if hasattr(trained, "learning_starts") else {}))
+    initial, learned = fresh.policy.state_dict(), trained.policy.state_dict()
+    assert initial.keys() == learned.keys()
+    assert not [key for key in initial if np.array_equal(initial[key].numpy(), learned[key].numpy())]
 
 
 def test_ppo_rollouts_divide_the_budget():

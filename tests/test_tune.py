@@ -1,12 +1,19 @@
 """``python -m lscbench.tune`` and ``deeplsc-tuned`` (harness §7, methods.md §9): bad input, a resumable study
 scored on the val split only, the written file and its provenance, and the refusal without a tuned file."""
 
+import dataclasses
+import tomllib
+from pathlib import Path
+
 import optuna
 import pytest
 
+import lscbench
 from lscbench import Scenario, compare, methods, tune
 from lscbench.agents import SCHEMES
 from lscbench.agents.tuned import load_tuned
+from lscbench.encoding import span_action_dim, state_dim
+from lscbench.methods.base import FitContext
 from lscbench.model.scenario import ConfigError
 
 SMALL = ["--set", "n_uavs=2", "--set", "n_slots=20", "--set", "uav_speed=20"]
@@ -89,10 +96,35 @@ def test_a_trial_of_an_older_space_is_rebuilt_with_the_defaults_it_ran_with():
 
 
 def test_the_committed_default_file_is_the_one_deeplsc_tuned_trains_with():
+    # The committed file, read here as TOML, not through load_tuned (which is what the method calls).
+    data = tomllib.loads((Path(lscbench.__file__).parent / "agents" / "tuned" / "default.toml").read_text())
+    fields, provenance = data["agent"], data["provenance"]
     s = Scenario.preset("default")
-    method = methods.get("deeplsc-tuned")
-    method.check(s)  # a committed file: not refused
-    config, provenance = load_tuned(s)
-    assert method.agent_config(s) == config and config.straight_rule
     assert provenance["scenario_hash"] == s.content_hash() and provenance["episodes_per_trial"] == 300
     assert provenance["trials_complete"] + provenance["trials_pruned"] >= 40  # a real search, not three trials
+    assert fields["straight_rule"]
+    assert fields["algorithm"] == "ddpg"  # what the checks below read: a DDPG agent's critic and replay
+    method = methods.get("deeplsc-tuned")
+    method.check(s)  # a committed file: not refused
+    records = method.fit(s, FitContext(run=0, seed=0, training_episodes=2, fit_episodes=1))
+    agent = method.agent
+    assert len(records) == 2
+    # The agent that was trained holds exactly the file's fields: none ignored, none taken from a default.
+    trained_with = dataclasses.asdict(agent.config)
+    assert trained_with.keys() == fields.keys()
+    assert {name: (value, fields[name]) for name, value in trained_with.items() if value != fields[name]} == {}
+    assert method.fitted_parameters() == {"tuned": provenance}
+    # ... and was built and trained with them (read from the networks, optimisers, replay and records).
+    assert agent.actor.gru.hidden_size == agent.critic.gru.hidden_size == fields["hidden"]
+    assert agent.actor_optimiser.param_groups[0]["lr"] == fields["lr_actor"]
+    assert agent.critic_optimiser.param_groups[0]["lr"] == fields["lr_critic"]
+    assert agent.replay.capacity == fields["buffer_episodes"]
+    observed = state_dim(s, fields["observe_mission"], fields["time_feature"])
+    acted = span_action_dim(s) if fields["action_space"] == "span" else s.action_dim
+    assert (agent.actor.gru.input_size, agent.actor.head.out_features) == (observed, acted)
+    steps = {int(state["step"]) for state in agent.critic_optimiser.state.values()}
+    assert steps == {fields["updates_per_episode"] * len(records)}
+    assert [r["noise_var"] for r in records] == pytest.approx(
+        [fields["noise_var_init"] * fields["noise_decay_rate"] ** k for k in range(len(records))], rel=1e-12)
+    assert all(r["augment_copies"] == 0 for r in records) == (not fields["augment"])
+    assert all(r["mission_ok"] for r in records)  # the straight-flight rule flew the noisy training episodes home
