@@ -1,7 +1,6 @@
 import json
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pandas as pd
@@ -77,7 +76,9 @@ BAD_COMMANDS = [
 ]
 
 
-def test_bad_input_is_one_line_without_traceback_and_loses_nothing(tmp_path):
+@pytest.fixture
+def earlier_results(tmp_path):
+    """A folder of bad scenario files, and an earlier results folder that no bad command may touch."""
     (tmp_path / "unknown_field.toml").write_text("n_uavs = 3\nbogus = 1\n")
     (tmp_path / "broken.toml").write_text("n_uavs = = 3\n")
     (tmp_path / "wrong_type.toml").write_text('n_uavs = "four"\n')
@@ -85,26 +86,49 @@ def test_bad_input_is_one_line_without_traceback_and_loses_nothing(tmp_path):
     out = tmp_path / "earlier"
     out.mkdir()
     (out / "summary.md").write_text("an earlier run\n")
-
-    def run(case):
-        args, message = case
-        args = [a.replace("{tmp}", str(tmp_path)) for a in args]
-        proc = subprocess.run([sys.executable, "-m", "lscbench.compare", *args, "--out", str(out), "--resume"],
-                              capture_output=True, text=True, cwd=tmp_path)
-        return args, message.replace("{tmp}", str(tmp_path)), proc
-
-    assert len(BAD_COMMANDS) >= 15
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        for args, message, proc in pool.map(run, BAD_COMMANDS):
-            assert proc.returncode == 2, (args, proc.stderr)
-            assert proc.stderr.startswith(message), (args, proc.stderr)
-            assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr, args
-            assert proc.stdout == "", args
+    yield out
     assert sorted(p.name for p in out.iterdir()) == ["summary.md"]
     assert (out / "summary.md").read_text() == "an earlier run\n"
-    proc = subprocess.run([sys.executable, "-m", "lscbench.compare", "--resume"], capture_output=True, text=True,
+
+
+def bad_command(case, tmp_path, out):
+    args, message = case
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    return [*args, "--out", str(out), "--resume"], message.replace("{tmp}", str(tmp_path))
+
+
+def assert_one_line_error(code, stdout, stderr, message, args):
+    assert code == 2, (args, stderr)
+    assert stderr.startswith(message), (args, stderr)
+    assert len(stderr.strip().splitlines()) == 1 and "Traceback" not in stderr, args
+    assert stdout == "", args
+
+
+@pytest.mark.parametrize("case", BAD_COMMANDS, ids=[" ".join(args) for args, _ in BAD_COMMANDS])
+def test_bad_input_is_one_line_without_traceback_and_loses_nothing(case, tmp_path, earlier_results, capsys,
+                                                                   monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    args, message = bad_command(case, tmp_path, earlier_results)
+    try:
+        code = compare.main(args)
+    except SystemExit as exc:  # argparse's own errors leave through OneLineParser.error
+        code = exc.code
+    assert_one_line_error(code, *capsys.readouterr(), message, args)
+
+
+# The interpreter's own path, once for each way out: a ConfigError returned by main and an argparse error.
+@pytest.mark.parametrize("case", [BAD_COMMANDS[1], BAD_COMMANDS[-1]], ids=["config-error", "argparse-error"])
+def test_bad_input_from_the_command_line_is_one_line(case, tmp_path, earlier_results):
+    args, message = bad_command(case, tmp_path, earlier_results)
+    proc = subprocess.run([sys.executable, "-m", "lscbench.compare", *args], capture_output=True, text=True,
                           cwd=tmp_path)
-    assert proc.returncode == 2 and proc.stderr.startswith("error: --resume: give the results directory")
+    assert_one_line_error(proc.returncode, proc.stdout, proc.stderr, message, args)
+
+
+def test_resume_without_a_folder_is_refused_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert compare.main(["--resume"]) == 2
+    assert capsys.readouterr().err.startswith("error: --resume: give the results directory")
     assert not (tmp_path / "results").exists()
 
 
@@ -122,8 +146,16 @@ def test_process_pool_gives_the_same_records_as_in_process():
 
 
 def test_harness_scores_agree_with_the_environment():
-    """Two code paths: the env's per-step physics and the harness's scoring of the recorded trajectory."""
+    """The harness's scoring of a recorded trajectory against the env, and both against the spec's physics.
+
+    The env's per-step physics and ``score_trajectory`` call the same model functions, so comparing them checks
+    only that slots and rows line up (slot t is scored with u(t), q(t) and W(t), row i with episode i). The
+    physics itself is recomputed below from system-model §5–§7, written out in numpy from the scenario's fields
+    in their configuration units, sharing no code with ``lscbench.model``.
+    """
     from lscbench.env import BatchEnv
+    from lscbench.model.channel import uav_channels
+    from lscbench.model.signal import sinr
 
     s = Scenario.preset("default")
     eps = make_episodes(s, 3, seed=2)
@@ -132,13 +164,61 @@ def test_harness_scores_agree_with_the_environment():
     rng = np.random.default_rng(0)
     for _ in range(s.n_slots):
         env.step(rng.uniform(-1, 1, (3, s.action_dim)))
+
+    N, M, T = s.n_antennas, s.n_uavs, s.n_slots
+    watts = lambda dbm: 10.0 ** ((dbm - 30.0) / 10.0)  # noqa: E731
+    sigma2_uav, sigma2_gbs, p_max = watts(s.noise_uav), watts(s.noise_gbs), watts(s.p_max)
+
+    def channel(x, y, z):  # §5: h = √ω c, ω = L_0 (d/D_0)^(−ς), c_n = exp(j 2π (d/λ) n cos ψ), cos ψ = z/d
+        d = np.sqrt((x - s.gbs_xy[0]) ** 2 + (y - s.gbs_xy[1]) ** 2 + z**2)
+        omega = 10.0 ** (s.ref_path_loss / 10.0) * (d / s.ref_distance) ** (-s.path_loss_exponent)
+        return np.sqrt(omega) * np.exp(2j * np.pi * s.antenna_spacing * np.arange(N) * (z / d))
+
+    def from_the_spec(u, W, q):  # u(0 … T) (T+1, M, 2), W(0 … T−1), q(0 … T) (T+1, 3)
+        sinr_, snr = np.empty((T, M)), np.empty(T)
+        for t in range(T):
+            for m in range(M):
+                gains = np.abs(channel(*u[t, m], s.uav_altitude) @ W[t]) ** 2  # |h_m^T w_k|², k = 1 … M+N
+                sinr_[t, m] = gains[m] / (gains.sum() - gains[m] + sigma2_uav)
+            hs = channel(*q[t])
+            Hs = np.outer(hs, hs)  # H_s = h_s h_s^T
+            snr[t] = 10.0 ** (s.sensing_gain_db / 10.0) * np.linalg.norm(Hs @ W[t], "fro") ** 2 / sigma2_gbs
+        xyz = np.concatenate([u, np.full((T + 1, M, 1), s.uav_altitude)], axis=-1)
+        collisions = sum(int(np.linalg.norm(xyz[t, m] - xyz[t, k]) < s.d_min)
+                         for t in range(T + 1) for m in range(M) for k in range(m + 1, M))
+        collisions += sum(int(np.linalg.norm(xyz[t, m] - q[t]) < s.d_min) for t in range(T + 1) for m in range(M))
+        return sinr_, np.log2(1.0 + sinr_).sum(axis=1), snr, collisions
+
     for i in range(3):
-        record, per_slot = score_trajectory(s, eps, i, env.positions[i], env.W[i])
+        u, W = env.positions[i], env.W[i]
+        record, per_slot = score_trajectory(s, eps, i, u, W)
+        # Slot alignment: the harness's per-slot arrays are the env's, slot for slot.
         np.testing.assert_allclose(per_slot["rate"], env.rate[i], rtol=1e-12)
         np.testing.assert_allclose(per_slot["snr"], env.snr[i], rtol=1e-12)
         assert record["sum_rate"] == pytest.approx(env.rate[i].sum(), rel=1e-12)
         assert record["sensing_snr_db"] == pytest.approx(10 * np.log10(env.snr[i].mean()), rel=1e-12)
         assert record["mission_ok"] and record["power_ok"] and record["speed_ok"]
+
+        # The physics, from the spec: per-UAV SINR and rate, sensing SNR, power, collisions and the record.
+        spec_sinr, spec_rate, spec_snr, spec_collisions = from_the_spec(u, W, eps.target[i])
+        np.testing.assert_allclose(sinr(uav_channels(u[:-1], s), W, s.noise_uav_w), spec_sinr, rtol=1e-10)
+        np.testing.assert_allclose(env.rate[i], spec_rate, rtol=1e-10)
+        np.testing.assert_allclose(per_slot["rate"], spec_rate, rtol=1e-10)
+        np.testing.assert_allclose(env.snr[i], spec_snr, rtol=1e-10)
+        np.testing.assert_allclose(per_slot["snr"], spec_snr, rtol=1e-10)
+        np.testing.assert_allclose(per_slot["power"], np.sum(np.abs(W) ** 2, axis=(1, 2)), rtol=1e-12)
+        np.testing.assert_allclose(per_slot["power"], p_max, rtol=1e-12)  # eq. 19 scales every W to P_max
+        assert record["sum_rate"] == pytest.approx(spec_rate.sum(), rel=1e-10)
+        assert record["mean_rate"] == pytest.approx(spec_rate.mean(), rel=1e-10)
+        assert record["sensing_snr_db"] == pytest.approx(10 * np.log10(spec_snr.mean()), rel=1e-10)
+        assert record["min_slot_snr_db"] == pytest.approx(10 * np.log10(spec_snr.min()), rel=1e-10)
+        assert record["sensing_ok"] == (spec_snr.mean() >= 10 ** (s.snr_min / 10))
+        assert record["n_collisions"] == spec_collisions
+        assert record["mission_ok"] == bool(np.all(np.linalg.norm(u[-1] - eps.uav_end[i], axis=-1) <= 1e-6))
+        assert record["feasible"] == (record["sensing_ok"] and spec_collisions == 0)  # the rest hold, above
+        # The DPC bound caps every beamformer's sum-rate in every slot (methods.md §2).
+        assert np.all(per_slot["bound"] >= spec_rate)
+        assert record["bf_efficiency"] == pytest.approx(spec_rate.sum() / per_slot["bound"].sum(), rel=1e-10)
 
 
 class ExplodingMethod(CausalMethod):
