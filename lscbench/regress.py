@@ -48,7 +48,11 @@ def measure(comparison: dict[str, Any], jobs: int) -> dict[str, dict[str, float]
         code = compare.main(compare_arguments(comparison, Path(tmp) / "r", jobs))
         if code != 0:
             raise RuntimeError(f"the comparison failed with exit code {code}")
-        episodes = pd.read_parquet(Path(tmp) / "r" / "episodes.parquet")
+        return numbers(pd.read_parquet(Path(tmp) / "r" / "episodes.parquet"))
+
+
+def numbers(episodes: pd.DataFrame) -> dict[str, dict[str, float]]:
+    """Each method's numbers of ``METRICS`` in a comparison's ``episodes.parquet``."""
     table = summary_table(episodes, {})
     table["method"] = table["method"].str.removesuffix(" (oracle)")
     return {row["method"]: {m: float(row[m]) for m in METRICS} for row in table.to_dict("records")}
@@ -132,18 +136,24 @@ def load_reference(path: Path, with_numbers: bool = True) -> dict[str, Any]:
 def check_file(path: Path, update: bool, jobs: int) -> list[str]:
     """Rerun one reference; returns its drift lines (none after ``update``, which rewrites the file)."""
     reference = load_reference(path, with_numbers=not update)
-    scenario_hash = reference_scenario(reference["comparison"]).content_hash()
     measured = measure(reference["comparison"], jobs)
     if update:
         reference.update(
-            scenario_hash=scenario_hash,
+            scenario_hash=reference_scenario(reference["comparison"]).content_hash(),
             methods=measured,
             updated={"at": datetime.now(timezone.utc).isoformat(), "git_commit": git_commit(),
                      "machine": machine(), "versions": package_versions()},
         )
         write_json(path, reference)
         return []
+    return check_numbers(reference, measured)
+
+
+def check_numbers(reference: dict[str, Any], measured: dict[str, dict[str, float]]) -> list[str]:
+    """The drift lines of ``measured`` (``numbers`` of a run of the reference's comparison) against
+    ``reference``, and a first line if the reference's scenario itself changed."""
     lines = drifts(reference, measured)
+    scenario_hash = reference_scenario(reference["comparison"]).content_hash()
     if reference.get("scenario_hash") != scenario_hash:
         lines.insert(0, f"scenario_hash: reference {reference.get('scenario_hash')}, value {scenario_hash} "
                         "(the scenario itself changed)")

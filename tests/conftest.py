@@ -1,14 +1,67 @@
-import numpy as np
-import pytest
-from hypothesis import settings
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+# One intra-op thread per test process: the networks are tiny, and pytest -n 2 gives each core its own worker.
+# Set before torch loads; training is the same for any thread count (test_agents' determinism across --jobs).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
 
 # Property tests draw the same examples on every run, so CI is not flaky.
 settings.register_profile("lscbench", derandomize=True, deadline=None, max_examples=60)
 settings.load_profile("lscbench")
 
-SMALL_SMOKE = ["n_antennas=4", "n_uavs=2", "n_slots=20", "uav_speed=20"]
+ROOT = Path(__file__).resolve().parents[1]
+SMALL_SMOKE_REFERENCE = ROOT / "benchmarks" / "reference" / "small-smoke.json"
+SMALL_SMOKE = json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"]["set"]
 """The overrides of the regression reference small-smoke's scenario: missions fit its 20 slots, and the oracle and
 the learners run on it in seconds."""
+
+SHARES_SMALL_SMOKE = pytest.mark.xdist_group("small-smoke")
+"""Mark of the tests that read ``small_smoke``: pytest -n 2 --dist loadgroup runs them on one worker, which then
+runs the comparison once."""
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """A finished ``compare`` run: its exit code, results directory and tables."""
+
+    code: int
+    out: Path
+    episodes: pd.DataFrame
+    slots: pd.DataFrame
+    curves: pd.DataFrame
+
+    def rows_of(self, table: str, chosen: list[str]) -> pd.DataFrame:
+        """The rows of the ``chosen`` methods in ``table`` (episodes, slots or curves), less the columns that only
+        the other methods fill: what a comparison of ``chosen`` alone writes."""
+        frame = getattr(self, table)
+        return frame[frame["method"].isin(chosen)].dropna(axis=1, how="all").reset_index(drop=True)
+
+
+def assert_same_rows(written: pd.DataFrame, expected: pd.DataFrame) -> None:
+    """``written`` holds exactly ``expected``'s rows and values. The dtypes may differ where a column of the larger
+    comparison held NaN for other methods (an int column turned float)."""
+    assert sorted(written.columns) == sorted(expected.columns)
+    pd.testing.assert_frame_equal(written, expected[written.columns], check_dtype=False)
+
+
+@pytest.fixture(scope="session")
+def small_smoke(tmp_path_factory) -> Comparison:
+    """The comparison of the regression reference small-smoke (all its methods, as ``python -m lscbench.regress``
+    runs it, in-process), once per test session: the regression check, the model-based, harness and determinism
+    tests read it."""
+    from lscbench import compare, regress
+
+    out = tmp_path_factory.mktemp("small-smoke") / "r"
+    comparison = json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"]
+    code = compare.main(regress.compare_arguments(comparison, out, jobs=1))
+    return Comparison(code, out, *(pd.read_parquet(out / f"{name}.parquet") for name in ("episodes", "slots", "curves")))
 
 
 @pytest.fixture

@@ -1,6 +1,7 @@
 """The learning core: decoding, eq. 16, augmentation, replay, targets, missions, determinism, learning."""
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 import torch
 from scipy import stats
 
-from lscbench import Scenario, compare, make_episodes, methods
+from lscbench import Scenario, compare, make_episodes, methods, regress
 from lscbench.agents import SCHEMES, Agent, AgentConfig, load, train_agent
 from lscbench.agents.augment import (
     action_index,
@@ -33,7 +34,7 @@ from lscbench.model.signal import scale_to_power, sensing_snr, sum_rate
 from lscbench.profiles import Profile
 from solvers.beams import matched_sensing_beam
 
-from conftest import SMALL_SMOKE
+from conftest import SHARES_SMALL_SMOKE, SMALL_SMOKE, SMALL_SMOKE_REFERENCE, assert_same_rows
 
 
 def small_scenario() -> Scenario:
@@ -298,19 +299,21 @@ def test_conventional_noise_exploration_misses_missions():
     assert not any(r["mission_ok"] for r in records)
 
 
-def test_smoke_training_curves_are_deterministic(tmp_path):
-    frames = []
-    for jobs in (1, 2):
-        out = tmp_path / f"jobs{jobs}"
-        args = ["--methods", "deeplsc,deeplsc-cer,ac2", "--profile", "smoke", "--episodes", "1",
-                "--jobs", str(jobs), "--out", str(out)]
-        args += [item for text in SMALL_SMOKE for item in ("--set", text)]
-        assert compare.main(args) == 0
-        frames.append(pd.read_parquet(out / "curves.parquet"))
-    # Everything but the val checkpoints' wall-clock seconds, which time the machine, not the training.
-    assert frames[0]["val_sum_rate"].notna().sum() == 60  # 20 checkpoints of each of the 3 smoke runs
-    pd.testing.assert_frame_equal(*(f.drop(columns="train_wall_s") for f in frames))
-    curves = frames[0]
+@SHARES_SMALL_SMOKE
+def test_smoke_training_curves_are_deterministic(tmp_path, small_smoke):
+    """The session's small-smoke comparison ran in-process; the same learners in two worker processes (one torch
+    thread each) must train and score exactly alike."""
+    learners = ["deeplsc", "deeplsc-cer", "ac2"]
+    comparison = dict(json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"], methods=learners)
+    out = tmp_path / "jobs2"
+    assert compare.main(regress.compare_arguments(comparison, out, jobs=2)) == 0
+    # Everything but the wall-clock columns, which time the machine, not the training.
+    assert_same_rows(pd.read_parquet(out / "curves.parquet").drop(columns="train_wall_s"),
+                     small_smoke.rows_of("curves", learners).drop(columns="train_wall_s"))
+    assert_same_rows(pd.read_parquet(out / "episodes.parquet").drop(columns=["wall_s", "decide_ms"]),
+                     small_smoke.rows_of("episodes", learners).drop(columns=["wall_s", "decide_ms"]))
+    curves = small_smoke.rows_of("curves", learners)
+    assert curves["val_sum_rate"].notna().sum() == 60  # 20 checkpoints of each of the 3 smoke runs
     assert curves.groupby("method")["episode"].apply(list).to_dict() == {
         name: list(range(20)) for name in ("ac2", "deeplsc", "deeplsc-cer")
     }

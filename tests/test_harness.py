@@ -17,7 +17,7 @@ from lscbench import Scenario, compare, methods, regress
 from lscbench.harness.stats import Bootstrap, iqm, iqm_interval, probability_of_improvement
 from lscbench.model.scenario import ConfigError, parse_sweep, sweep_scenarios
 
-from conftest import SMALL_SMOKE
+from conftest import SHARES_SMALL_SMOKE, SMALL_SMOKE, SMALL_SMOKE_REFERENCE, assert_same_rows
 
 SMALL = [item for text in SMALL_SMOKE for item in ("--set", text)]
 VARYING = ["wall_s", "decide_ms"]  # timing columns: the only ones that may differ between two runs
@@ -113,16 +113,23 @@ def test_a_sweep_shares_the_target_paths_and_labels_every_row(tmp_path):
 
 
 # ---- fault isolation and resume ------------------------------------------------------------------------
-def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path):
-    # sca splits its episodes into one unit each (harness §3): 2 scenarios x (random, zf-direct, deeplsc, and
-    # sca's 2 blocks) = 10 units.
-    args = ["--methods", "random,zf-direct,deeplsc,sca", "--profile", "smoke", "--episodes", "2", "--jobs", "1",
-            "--sweep", "sensing_gain_db=72,66", *SMALL]
-    reference = tmp_path / "uninterrupted"
-    assert compare.main([*args, "--out", str(reference)]) == 0
+def small_smoke_arguments(chosen: list[str], out: Path, *extra: str) -> list[str]:
+    """The command line of the small-smoke reference's comparison, restricted to the ``chosen`` methods."""
+    comparison = dict(json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"], methods=chosen)
+    return [*regress.compare_arguments(comparison, out, jobs=1), *extra]
 
+
+RESUMED = ["random", "zf-direct", "sca", "deeplsc"]
+"""A method of each kind: random, deterministic, trained, and the oracle, which runs one unit per episode."""
+
+
+@SHARES_SMALL_SMOKE
+def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path, small_smoke):
+    # sca splits its episodes into one unit each (harness §3): random, zf-direct, deeplsc and sca's 4 blocks = 7
+    # units. The uninterrupted run is the session's small-smoke comparison, of which these are 4 methods.
     out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "lscbench.compare", *args, "--out", str(out)],
+    args = small_smoke_arguments(RESUMED, out)
+    proc = subprocess.Popen([sys.executable, "-m", "lscbench.compare", *args],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     units = out / "units"
     deadline = time.monotonic() + 120
@@ -133,22 +140,21 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     done = [p for p in units.iterdir() if not p.name.startswith(".")]
-    assert 1 <= len(done) < 10, "the kill should land between the first and the last unit"
+    assert 1 <= len(done) < 7, "the kill should land between the first and the last unit"
     assert not (out / "episodes.parquet").exists()
     (units / f".{done[0].name}.abc.tmp").mkdir(exist_ok=True)  # as a kill during a unit's write leaves it
 
-    assert compare.main([*args, "--out", str(out), "--resume"]) == 0
+    assert compare.main([*args, "--resume"]) == 0
     meta = json.loads((out / "meta.json").read_text())
     assert len(meta["resumed_units"]) == len(done)
     assert not list(units.glob(".*.tmp"))
-    resumed, uninterrupted = episodes_of(out), episodes_of(reference)
+    resumed = pd.read_parquet(out / "episodes.parquet").drop(columns=VARYING)
     assert not resumed.duplicated(["scenario_hash", "method", "run", "episode"]).any()
-    pd.testing.assert_frame_equal(resumed, uninterrupted)
-    for name in ("slots", "curves"):  # the curves less their wall-clock seconds
-        pd.testing.assert_frame_equal(*(pd.read_parquet(folder / f"{name}.parquet").drop(columns="train_wall_s",
-                                                                                         errors="ignore")
-                                        for folder in (out, reference)))
-    assert len(list(units.glob("sca-run0-*-ep1-1-*"))) == 2  # one block unit per scenario for episode 1
+    assert_same_rows(resumed, small_smoke.rows_of("episodes", RESUMED).drop(columns=VARYING))
+    assert_same_rows(pd.read_parquet(out / "slots.parquet"), small_smoke.rows_of("slots", RESUMED))
+    assert_same_rows(pd.read_parquet(out / "curves.parquet").drop(columns="train_wall_s"),
+                     small_smoke.rows_of("curves", RESUMED).drop(columns="train_wall_s"))
+    assert [len(list(units.glob(f"sca-run0-*-ep{e}-{e + 1}-*"))) for e in range(4)] == [1, 1, 1, 1]
 
 
 def test_episode_blocks_cover_every_episode_once():
@@ -180,27 +186,29 @@ def test_a_failing_unit_is_recorded_the_others_go_on_and_resume_retries_it(tmp_p
     assert "resume: 1 of 2 units already finished" in capsys.readouterr().err
 
 
-def test_ray_executor_gives_the_local_episodes(tmp_path):
+@SHARES_SMALL_SMOKE
+def test_ray_executor_gives_the_local_episodes(tmp_path, small_smoke):
     ray = pytest.importorskip("ray")  # the lscbench[cluster] extra; CI installs it
-    args = ["--methods", "random,zf-direct,deeplsc,sca", "--profile", "smoke", "--episodes", "2", *SMALL]
-    # One worker per CPU gives every local worker one torch thread, as a Ray task has.
-    assert compare.main([*args, "--jobs", str(os.cpu_count()), "--out", str(tmp_path / "local")]) == 0
+    # The local run is the session's small-smoke comparison, in-process with one torch thread, as a Ray task has.
+    local = {"episodes": small_smoke.rows_of("episodes", RESUMED).drop(columns=VARYING),
+             "curves": small_smoke.rows_of("curves", RESUMED).drop(columns="train_wall_s")}
     out = tmp_path / "ray"
-    assert compare.main([*args, "--executor", "ray", "--out", str(out)]) == 0  # starts and stops its own Ray
+    args = small_smoke_arguments(RESUMED, out, "--executor", "ray")
+    assert compare.main(args) == 0  # starts and stops its own Ray
     assert not ray.is_initialized()
-    pd.testing.assert_frame_equal(episodes_of(out), episodes_of(tmp_path / "local"))
+    assert_same_rows(episodes_of(out), local["episodes"])
     redone = next((out / "units").glob("deeplsc-*"))
     shutil.rmtree(redone)
     ray.init(num_cpus=2, include_dashboard=False, logging_level="warning")
     try:
-        assert compare.main([*args, "--executor", "ray", "--out", str(out), "--resume"]) == 0
+        assert compare.main([*args, "--resume"]) == 0
     finally:
         ray.shutdown()
-    # random, zf-direct and sca's two episode blocks were kept; deeplsc ran again.
-    assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 4 and redone.is_dir()
-    pd.testing.assert_frame_equal(episodes_of(out), episodes_of(tmp_path / "local"))
-    pd.testing.assert_frame_equal(*(pd.read_parquet(folder / "curves.parquet").drop(columns="train_wall_s")
-                                    for folder in (out, tmp_path / "local")))  # less the wall-clock seconds
+    # random, zf-direct and sca's four episode blocks were kept; deeplsc ran again.
+    assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 6 and redone.is_dir()
+    assert_same_rows(episodes_of(out), local["episodes"])
+    assert_same_rows(pd.read_parquet(out / "curves.parquet").drop(columns="train_wall_s"),
+                     local["curves"])  # less the wall-clock seconds
 
 
 # ---- regression checks ----------------------------------------------------------------------------------
@@ -226,6 +234,17 @@ def test_regress_passes_on_a_rerun_and_names_a_perturbed_number(tmp_path, capsys
     assert len(drift) == 1
     assert drift[0].startswith(f"regress tiny-smoke.json: drift: zf-direct sum_rate_mean: reference "
                                f"{value * (1 + 1e-5):.10g}, value {value:.10g}, tolerance rel 1e-06")
+
+
+@SHARES_SMALL_SMOKE
+def test_the_committed_small_smoke_reference_holds(small_smoke):
+    """``python -m lscbench.regress``'s check (harness §5) of the committed reference, on the session's run of its
+    comparison: CI's regression check."""
+    assert small_smoke.code == 0
+    reference = regress.load_reference(SMALL_SMOKE_REFERENCE)
+    assert regress.check_numbers(reference, regress.numbers(small_smoke.episodes)) == []
+    committed = sorted((Path(__file__).parents[1] / "benchmarks" / "reference").glob("*.json"))
+    assert committed == [SMALL_SMOKE_REFERENCE], "a new reference file needs its check in the suite, as this one"
 
 
 def test_committed_references_are_complete():

@@ -16,29 +16,26 @@ from lscbench.methods.model_based import (
 )
 from lscbench.model.signal import sensing_snr
 
-from conftest import SMALL_SMOKE
+from conftest import SHARES_SMALL_SMOKE, SMALL_SMOKE
 
 MODEL_BASED = "random,zf-direct,sca-direct,sca"
 # The tests run on SMALL_SMOKE, the regression reference's small scenario: the oracle solves it in seconds per
-# episode instead of minutes, which keeps CI within its time; the properties below do not depend on its size.
+# episode instead of minutes, which keeps CI within its time; the properties below do not depend on its size. The
+# ones on the default preset read the session's small-smoke comparison, which runs every method of the reference.
 
 
 def run_compare(tmp_path, scenario, episodes, methods=MODEL_BASED, overrides=()):
     out = tmp_path / scenario
     sets = [item for text in overrides for item in ("--set", text)]
     code = compare.main(["--methods", methods, "--scenario", scenario, *sets, "--profile", "smoke",
-                         "--episodes", str(episodes), "--jobs", "2", "--out", str(out)])
+                         "--episodes", str(episodes), "--jobs", "1", "--out", str(out)])
     return code, pd.read_parquet(out / "episodes.parquet"), pd.read_parquet(out / "slots.parquet"), out
 
 
-@pytest.fixture(scope="module")
-def default_run(tmp_path_factory):
-    return run_compare(tmp_path_factory.mktemp("default"), "default", 3, overrides=SMALL_SMOKE)
-
-
-def test_sca_oracle_meets_every_constraint_and_beats_sca_direct(default_run):
-    code, episodes, _, out = default_run
-    assert code == 0 and set(episodes["status"]) == {"ok"}
+@SHARES_SMALL_SMOKE
+def test_sca_oracle_meets_every_constraint_and_beats_sca_direct(small_smoke):
+    assert small_smoke.code == 0 and set(small_smoke.episodes["status"]) == {"ok"}
+    episodes = small_smoke.episodes
     sca = episodes[episodes["method"] == "sca"].set_index("episode")
     straight = episodes[episodes["method"] == "sca-direct"].set_index("episode")
     assert sca["oracle"].all() and not straight["oracle"].any()
@@ -48,19 +45,21 @@ def test_sca_oracle_meets_every_constraint_and_beats_sca_direct(default_run):
     for episode, row in straight.iterrows():
         if row["feasible"]:
             assert sca.loc[episode, "sum_rate"] >= row["sum_rate"]
-    assert "sca (oracle)" in (out / "summary.md").read_text()
+    assert "sca (oracle)" in (small_smoke.out / "summary.md").read_text()
 
 
-def test_every_method_stays_below_the_dpc_bound(default_run):
-    _, episodes, slots, _ = default_run
+@SHARES_SMALL_SMOKE
+def test_every_method_stays_below_the_dpc_bound(small_smoke):
+    episodes, slots = small_smoke.episodes, small_smoke.slots
     assert (episodes["bf_efficiency"] <= 1 + 1e-6).all() and (episodes["bf_efficiency"] > 0).all()
     rows = slots[slots["slot"] < 20]  # the last row of an episode holds the final positions u(T), no rate
     assert len(rows) == len(episodes) * 20
     assert (rows["rate"] <= rows["bound"] * (1 + 1e-6)).all()
 
 
-def test_sanity_ordering_of_the_methods(default_run):
-    _, episodes, slots, _ = default_run
+@SHARES_SMALL_SMOKE
+def test_sanity_ordering_of_the_methods(small_smoke):
+    episodes, slots = small_smoke.episodes, small_smoke.slots
     by = {m: g.set_index("episode") for m, g in episodes.groupby("method")}
     mean = {m: g["sum_rate"].mean() for m, g in by.items()}
     # In the mean: a better method of the family earns more.

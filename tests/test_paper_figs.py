@@ -16,6 +16,7 @@ from paper_figs import __main__ as paper_figs_main
 from paper_figs import claims, data, figures, tables
 
 ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.xdist_group("paper-figs")  # one worker builds ``built`` once for the module's tests
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 # Short flights with faster UAVs (the boxes stay reachable), so the oracle's smoke runs take seconds.
 SMALL = ["n_antennas=4", "n_uavs=2", "n_slots=12", "uav_speed=30"]
@@ -49,7 +50,7 @@ def built(tmp_path_factory):
     root, out = base / "results", base / "out"
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(data, "PLAN", SMOKE_PLAN)
-        code = paper_figs_main.main(figure_args(root, out, "--run", "--episodes", "2", "--jobs", "2"))
+        code = paper_figs_main.main(figure_args(root, out, "--run", "--episodes", "2", "--jobs", "1"))
     assert code == 0
     return root, out
 
