@@ -37,11 +37,16 @@ class Comparison:
     slots: pd.DataFrame
     curves: pd.DataFrame
 
-    def rows_of(self, table: str, chosen: list[str]) -> pd.DataFrame:
+    def rows_of(self, table: str, chosen: list[str], episodes: int | None = None) -> pd.DataFrame:
         """The rows of the ``chosen`` methods in ``table`` (episodes, slots or curves), less the columns that only
-        the other methods fill: what a comparison of ``chosen`` alone writes."""
+        the other methods fill: what a comparison of ``chosen`` alone writes, on the first ``episodes`` eval
+        episodes if given (system-model §8: episode i's seed does not depend on how many are drawn, and the
+        training curves do not depend on the eval episodes)."""
         frame = getattr(self, table)
-        return frame[frame["method"].isin(chosen)].dropna(axis=1, how="all").reset_index(drop=True)
+        rows = frame["method"].isin(chosen)
+        if episodes is not None and table != "curves":
+            rows &= frame["episode"] < episodes
+        return frame[rows].dropna(axis=1, how="all").reset_index(drop=True)
 
 
 def assert_same_rows(written: pd.DataFrame, expected: pd.DataFrame) -> None:

@@ -183,7 +183,8 @@ def test_apg_hybrid_meets_its_design_requirement_on_the_flights_it_learned(monke
                                                                    batch_episodes=2))
     hybrid = methods.get("apg-hybrid")
     records = hybrid.fit(s, FitContext(run=0, seed=0, training_episodes=4, fit_episodes=3))
-    assert len(records) == 3 and hybrid.fitted_parameters()["fit_episodes"] == 3
+    assert len(records) == hybrid.training_records(4) == 1  # 3 steps at quick's 300 train episodes, 1 at 4
+    assert hybrid.fitted_parameters()["fit_episodes"] == 3
     design = hybrid.config().design(s)
     assert design.snr_min == s.snr_min + SCHEMES["apg-hybrid"].snr_margin_db
     episodes = make_episodes(s, 3, seed=0, split="train")

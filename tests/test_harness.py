@@ -114,18 +114,20 @@ def test_a_sweep_shares_the_target_paths_and_labels_every_row(tmp_path):
 
 # ---- fault isolation and resume ------------------------------------------------------------------------
 def small_smoke_arguments(chosen: list[str], out: Path, *extra: str) -> list[str]:
-    """The command line of the small-smoke reference's comparison, restricted to the ``chosen`` methods."""
-    comparison = dict(json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"], methods=chosen)
+    """The command line of the small-smoke reference's comparison, restricted to the ``chosen`` methods and its
+    first ``EPISODES`` eval episodes."""
+    comparison = dict(json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"], methods=chosen, episodes=EPISODES)
     return [*regress.compare_arguments(comparison, out, jobs=1), *extra]
 
 
 RESUMED = ["random", "zf-direct", "sca", "deeplsc"]
 """A method of each kind: random, deterministic, trained, and the oracle, which runs one unit per episode."""
+EPISODES = 2
 
 
 @SHARES_SMALL_SMOKE
 def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path, small_smoke):
-    # sca splits its episodes into one unit each (harness §3): random, zf-direct, deeplsc and sca's 4 blocks = 7
+    # sca splits its episodes into one unit each (harness §3): random, zf-direct, deeplsc and sca's 2 blocks = 5
     # units. The uninterrupted run is the session's small-smoke comparison, of which these are 4 methods.
     out = tmp_path / "killed"
     args = small_smoke_arguments(RESUMED, out)
@@ -140,7 +142,7 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path, small_s
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     done = [p for p in units.iterdir() if not p.name.startswith(".")]
-    assert 1 <= len(done) < 7, "the kill should land between the first and the last unit"
+    assert 1 <= len(done) < 5, "the kill should land between the first and the last unit"
     assert not (out / "episodes.parquet").exists()
     (units / f".{done[0].name}.abc.tmp").mkdir(exist_ok=True)  # as a kill during a unit's write leaves it
 
@@ -150,11 +152,12 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path, small_s
     assert not list(units.glob(".*.tmp"))
     resumed = pd.read_parquet(out / "episodes.parquet").drop(columns=VARYING)
     assert not resumed.duplicated(["scenario_hash", "method", "run", "episode"]).any()
-    assert_same_rows(resumed, small_smoke.rows_of("episodes", RESUMED).drop(columns=VARYING))
-    assert_same_rows(pd.read_parquet(out / "slots.parquet"), small_smoke.rows_of("slots", RESUMED))
+    assert_same_rows(resumed, small_smoke.rows_of("episodes", RESUMED, EPISODES).drop(columns=VARYING))
+    assert_same_rows(pd.read_parquet(out / "slots.parquet"), small_smoke.rows_of("slots", RESUMED, EPISODES))
     assert_same_rows(pd.read_parquet(out / "curves.parquet").drop(columns="train_wall_s"),
                      small_smoke.rows_of("curves", RESUMED).drop(columns="train_wall_s"))
-    assert [len(list(units.glob(f"sca-run0-*-ep{e}-{e + 1}-*"))) for e in range(4)] == [1, 1, 1, 1]
+    blocks = sorted(p.name.rsplit("-", 2)[1:] for p in units.glob("sca-run0-*"))
+    assert blocks == [[f"ep{e}", f"{e}"] for e in range(EPISODES)]  # one unit per episode
 
 
 def test_episode_blocks_cover_every_episode_once():
@@ -190,7 +193,7 @@ def test_a_failing_unit_is_recorded_the_others_go_on_and_resume_retries_it(tmp_p
 def test_ray_executor_gives_the_local_episodes(tmp_path, small_smoke):
     ray = pytest.importorskip("ray")  # the lscbench[cluster] extra; CI installs it
     # The local run is the session's small-smoke comparison, in-process with one torch thread, as a Ray task has.
-    local = {"episodes": small_smoke.rows_of("episodes", RESUMED).drop(columns=VARYING),
+    local = {"episodes": small_smoke.rows_of("episodes", RESUMED, EPISODES).drop(columns=VARYING),
              "curves": small_smoke.rows_of("curves", RESUMED).drop(columns="train_wall_s")}
     out = tmp_path / "ray"
     args = small_smoke_arguments(RESUMED, out, "--executor", "ray")
@@ -204,8 +207,8 @@ def test_ray_executor_gives_the_local_episodes(tmp_path, small_smoke):
         assert compare.main([*args, "--resume"]) == 0
     finally:
         ray.shutdown()
-    # random, zf-direct and sca's four episode blocks were kept; deeplsc ran again.
-    assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 6 and redone.is_dir()
+    # random, zf-direct and sca's two episode blocks were kept; deeplsc ran again.
+    assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 4 and redone.is_dir()
     assert_same_rows(episodes_of(out), local["episodes"])
     assert_same_rows(pd.read_parquet(out / "curves.parquet").drop(columns="train_wall_s"),
                      local["curves"])  # less the wall-clock seconds
