@@ -156,8 +156,8 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path, small_s
     assert_same_rows(pd.read_parquet(out / "slots.parquet"), small_smoke.rows_of("slots", RESUMED, EPISODES))
     assert_same_rows(pd.read_parquet(out / "curves.parquet").drop(columns="train_wall_s"),
                      small_smoke.rows_of("curves", RESUMED).drop(columns="train_wall_s"))
-    blocks = sorted(p.name.rsplit("-", 2)[1:] for p in units.glob("sca-run0-*"))
-    assert blocks == [[f"ep{e}", f"{e}"] for e in range(EPISODES)]  # one unit per episode
+    assert len(list(units.glob("sca-run0-*"))) == EPISODES  # one unit per episode:
+    assert all(len(list(units.glob(f"sca-run0-*-ep{e}-{e}-*"))) == 1 for e in range(EPISODES))
 
 
 def test_episode_blocks_cover_every_episode_once():
