@@ -113,16 +113,17 @@ def test_a_sweep_shares_the_target_paths_and_labels_every_row(tmp_path):
 
 
 # ---- fault isolation and resume ------------------------------------------------------------------------
-def small_smoke_arguments(chosen: list[str], out: Path, *extra: str) -> list[str]:
+def small_smoke_arguments(chosen: list[str], episodes: int, out: Path, *extra: str) -> list[str]:
     """The command line of the small-smoke reference's comparison, restricted to the ``chosen`` methods and its
-    first ``EPISODES`` eval episodes."""
-    comparison = dict(json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"], methods=chosen, episodes=EPISODES)
+    first ``episodes`` eval episodes."""
+    comparison = dict(json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"], methods=chosen, episodes=episodes)
     return [*regress.compare_arguments(comparison, out, jobs=1), *extra]
 
 
 RESUMED = ["random", "zf-direct", "sca", "deeplsc"]
 """A method of each kind: random, deterministic, trained, and the oracle, which runs one unit per episode."""
 EPISODES = 2
+"""Eval episodes of the resume test: sca's two block units, so that a kill can land between them."""
 
 
 @SHARES_SMALL_SMOKE
@@ -130,7 +131,7 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path, small_s
     # sca splits its episodes into one unit each (harness §3): random, zf-direct, deeplsc and sca's 2 blocks = 5
     # units. The uninterrupted run is the session's small-smoke comparison, of which these are 4 methods.
     out = tmp_path / "killed"
-    args = small_smoke_arguments(RESUMED, out)
+    args = small_smoke_arguments(RESUMED, EPISODES, out)
     proc = subprocess.Popen([sys.executable, "-m", "lscbench.compare", *args],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     units = out / "units"
@@ -193,10 +194,11 @@ def test_a_failing_unit_is_recorded_the_others_go_on_and_resume_retries_it(tmp_p
 def test_ray_executor_gives_the_local_episodes(tmp_path, small_smoke):
     ray = pytest.importorskip("ray")  # the lscbench[cluster] extra; CI installs it
     # The local run is the session's small-smoke comparison, in-process with one torch thread, as a Ray task has.
-    local = {"episodes": small_smoke.rows_of("episodes", RESUMED, EPISODES).drop(columns=VARYING),
+    # One eval episode, which sca plays as one unit (its episode blocks are the resume test's).
+    local = {"episodes": small_smoke.rows_of("episodes", RESUMED, 1).drop(columns=VARYING),
              "curves": small_smoke.rows_of("curves", RESUMED).drop(columns="train_wall_s")}
     out = tmp_path / "ray"
-    args = small_smoke_arguments(RESUMED, out, "--executor", "ray")
+    args = small_smoke_arguments(RESUMED, 1, out, "--executor", "ray")
     assert compare.main(args) == 0  # starts and stops its own Ray
     assert not ray.is_initialized()
     assert_same_rows(episodes_of(out), local["episodes"])
@@ -207,8 +209,8 @@ def test_ray_executor_gives_the_local_episodes(tmp_path, small_smoke):
         assert compare.main([*args, "--resume"]) == 0
     finally:
         ray.shutdown()
-    # random, zf-direct and sca's two episode blocks were kept; deeplsc ran again.
-    assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 4 and redone.is_dir()
+    # random, zf-direct and sca's episode block were kept; deeplsc ran again.
+    assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 3 and redone.is_dir()
     assert_same_rows(episodes_of(out), local["episodes"])
     assert_same_rows(pd.read_parquet(out / "curves.parquet").drop(columns="train_wall_s"),
                      local["curves"])  # less the wall-clock seconds

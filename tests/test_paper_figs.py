@@ -19,14 +19,14 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.xdist_group("paper-figs")  # one worker builds ``built`` once for the module's tests
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 # Short flights with faster UAVs (the boxes stay reachable), so the oracle's smoke runs take seconds.
-SMALL = ["n_antennas=4", "n_uavs=2", "n_slots=12", "uav_speed=30"]
+SMALL = ["n_antennas=4", "n_uavs=2", "n_slots=8", "uav_speed=50"]
 # The paper's grids shrunk to what a test affords; as in data.PLAN, the base scenario has its own folder and the
 # sweeps leave it out. apg stands for the learners beyond the paper (apg-hybrid and deeplsc-tuned cost more, and
 # deeplsc-tuned has no tuned file for this scenario).
 SMOKE_METHODS = ("sca", "sca-direct", "random", *data.LEARNERS, "apg")
 SMOKE_PLAN = (data.Comparison("default", None, (), SMOKE_METHODS),
               data.Comparison("vs-n_uavs", "n_uavs", (3,), SMOKE_METHODS),
-              data.Comparison("vs-n_slots", "n_slots", (16,), SMOKE_METHODS))
+              data.Comparison("vs-n_slots", "n_slots", (12,), SMOKE_METHODS))
 FIGURES = ["fig3_learning_curves", "fig4_trajectories", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots",
            *paper_figs_main.BEYOND_PAPER]
 TABLES = ["table2_sensing_snr", "table3_constraints_vs_n_uavs", "table4_constraints_vs_n_slots", "convergence",
@@ -80,8 +80,8 @@ def test_versus_tables_agree_with_the_episode_rows_and_respect_the_bound(built):
     results = load(root)
     figure5 = pd.read_csv(out / "fig5_sum_rate_vs_n_uavs.csv")
     figure6 = pd.read_csv(out / "fig6_sum_rate_vs_n_slots.csv")
-    # Fig. 5's M = 2 and Fig. 6's T = 12 point are the base scenario, found in its own folder.
-    assert set(figure6["n_slots"]) == {12, 16}
+    # Fig. 5's M = 2 and Fig. 6's T = 8 point are the base scenario, found in its own folder.
+    assert set(figure6["n_slots"]) == {8, 12}
     assert set(figure5["n_uavs"]) == {2, 3}
     for field, table in (("n_uavs", figure5), ("n_slots", figure6)):
         rows = data.select(results.episodes, small_scenario(), vary=field)
