@@ -77,8 +77,6 @@ class DualMACSolution:
     """Frank–Wolfe gap max_m g_m − g·p at the returned powers, bps/Hz: achieved ≤ C ≤ achieved + gap."""
     certified: np.ndarray
     """bool: gap ≤ rtol·f(p) was reached within the step budget."""
-    steps: int
-    """SQP steps taken (by the slowest slot)."""
 
 
 def _log_det_one_plus(C: np.ndarray) -> np.ndarray:
@@ -244,7 +242,7 @@ def dual_mac_capacity(
     capacity = np.where(certified, (f_out + gap_out) * (1.0 + BOUND_MARGIN) / LN2, np.nan)
     return DualMACSolution(
         capacity=capacity.reshape(lead), achieved=(f_out / LN2).reshape(lead), powers=best_p.reshape(*lead, m),
-        gap=(gap_out / LN2).reshape(lead), certified=certified.reshape(lead), steps=steps,
+        gap=(gap_out / LN2).reshape(lead), certified=certified.reshape(lead),
     )
 
 

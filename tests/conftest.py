@@ -66,7 +66,8 @@ def small_smoke(tmp_path_factory) -> Comparison:
     out = tmp_path_factory.mktemp("small-smoke") / "r"
     comparison = json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"]
     code = compare.main(regress.compare_arguments(comparison, out, jobs=1))
-    return Comparison(code, out, *(pd.read_parquet(out / f"{name}.parquet") for name in ("episodes", "slots", "curves")))
+    tables = (pd.read_parquet(out / f"{name}.parquet") for name in ("episodes", "slots", "curves"))
+    return Comparison(code, out, *tables)
 
 
 @pytest.fixture

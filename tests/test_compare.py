@@ -12,6 +12,8 @@ from lscbench.harness.executors import Progress, run_local
 from lscbench.methods.base import CausalMethod, Decision
 from lscbench.profiles import PROFILES
 
+import spec_physics
+
 
 def test_compare_random_writes_results(tmp_path):
     out = tmp_path / "r"
@@ -151,7 +153,7 @@ def test_harness_scores_agree_with_the_environment():
     The env's per-step physics and ``score_trajectory`` call the same model functions, so comparing them checks
     only that slots and rows line up (slot t is scored with u(t), q(t) and W(t), row i with episode i). The
     physics itself is recomputed below from system-model §5–§7, written out in numpy from the scenario's fields
-    in their configuration units, sharing no code with ``lscbench.model``.
+    in their configuration units (``spec_physics``), sharing no code with ``lscbench.model``.
     """
     from lscbench.env import BatchEnv
     from lscbench.model.channel import uav_channels
@@ -165,30 +167,6 @@ def test_harness_scores_agree_with_the_environment():
     for _ in range(s.n_slots):
         env.step(rng.uniform(-1, 1, (3, s.action_dim)))
 
-    N, M, T = s.n_antennas, s.n_uavs, s.n_slots
-    watts = lambda dbm: 10.0 ** ((dbm - 30.0) / 10.0)  # noqa: E731
-    sigma2_uav, sigma2_gbs, p_max = watts(s.noise_uav), watts(s.noise_gbs), watts(s.p_max)
-
-    def channel(x, y, z):  # §5: h = √ω c, ω = L_0 (d/D_0)^(−ς), c_n = exp(j 2π (d/λ) n cos ψ), cos ψ = z/d
-        d = np.sqrt((x - s.gbs_xy[0]) ** 2 + (y - s.gbs_xy[1]) ** 2 + z**2)
-        omega = 10.0 ** (s.ref_path_loss / 10.0) * (d / s.ref_distance) ** (-s.path_loss_exponent)
-        return np.sqrt(omega) * np.exp(2j * np.pi * s.antenna_spacing * np.arange(N) * (z / d))
-
-    def from_the_spec(u, W, q):  # u(0 … T) (T+1, M, 2), W(0 … T−1), q(0 … T) (T+1, 3)
-        sinr_, snr = np.empty((T, M)), np.empty(T)
-        for t in range(T):
-            for m in range(M):
-                gains = np.abs(channel(*u[t, m], s.uav_altitude) @ W[t]) ** 2  # |h_m^T w_k|², k = 1 … M+N
-                sinr_[t, m] = gains[m] / (gains.sum() - gains[m] + sigma2_uav)
-            hs = channel(*q[t])
-            Hs = np.outer(hs, hs)  # H_s = h_s h_s^T
-            snr[t] = 10.0 ** (s.sensing_gain_db / 10.0) * np.linalg.norm(Hs @ W[t], "fro") ** 2 / sigma2_gbs
-        xyz = np.concatenate([u, np.full((T + 1, M, 1), s.uav_altitude)], axis=-1)
-        collisions = sum(int(np.linalg.norm(xyz[t, m] - xyz[t, k]) < s.d_min)
-                         for t in range(T + 1) for m in range(M) for k in range(m + 1, M))
-        collisions += sum(int(np.linalg.norm(xyz[t, m] - q[t]) < s.d_min) for t in range(T + 1) for m in range(M))
-        return sinr_, np.log2(1.0 + sinr_).sum(axis=1), snr, collisions
-
     for i in range(3):
         u, W = env.positions[i], env.W[i]
         record, per_slot = score_trajectory(s, eps, i, u, W)
@@ -200,14 +178,16 @@ def test_harness_scores_agree_with_the_environment():
         assert record["mission_ok"] and record["power_ok"] and record["speed_ok"]
 
         # The physics, from the spec: per-UAV SINR and rate, sensing SNR, power, collisions and the record.
-        spec_sinr, spec_rate, spec_snr, spec_collisions = from_the_spec(u, W, eps.target[i])
+        spec_sinr, spec_snr = spec_physics.slot_sinrs(u, W, s), spec_physics.slot_snrs(eps.target[i], W, s)
+        spec_rate, spec_collisions = np.log2(1.0 + spec_sinr).sum(axis=1), spec_physics.collisions(u, eps.target[i], s)
         np.testing.assert_allclose(sinr(uav_channels(u[:-1], s), W, s.noise_uav_w), spec_sinr, rtol=1e-10)
         np.testing.assert_allclose(env.rate[i], spec_rate, rtol=1e-10)
         np.testing.assert_allclose(per_slot["rate"], spec_rate, rtol=1e-10)
         np.testing.assert_allclose(env.snr[i], spec_snr, rtol=1e-10)
         np.testing.assert_allclose(per_slot["snr"], spec_snr, rtol=1e-10)
         np.testing.assert_allclose(per_slot["power"], np.sum(np.abs(W) ** 2, axis=(1, 2)), rtol=1e-12)
-        np.testing.assert_allclose(per_slot["power"], p_max, rtol=1e-12)  # eq. 19 scales every W to P_max
+        # eq. 19 scales every W to P_max
+        np.testing.assert_allclose(per_slot["power"], spec_physics.watts(s.p_max), rtol=1e-12)
         assert record["sum_rate"] == pytest.approx(spec_rate.sum(), rel=1e-10)
         assert record["mean_rate"] == pytest.approx(spec_rate.mean(), rel=1e-10)
         assert record["sensing_snr_db"] == pytest.approx(10 * np.log10(spec_snr.mean()), rel=1e-10)

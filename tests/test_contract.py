@@ -56,6 +56,17 @@ from lscbench.methods.base import CausalMethod, Decision, Method, OracleMethod, 
 from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.profiles import Profile
 
+from spec_physics import (
+    channels,
+    collisions,
+    rule_forces_straight,
+    slot_powers,
+    slot_rates,
+    slot_snrs,
+    straight_move,
+    watts,
+)
+
 SCENARIO = Scenario.preset("default").replace(n_antennas=3, n_uavs=2, n_slots=8, uav_speed=50.0)
 """Tiny, and the rule still binds: start–end pairs lie 170–330 m apart and T·v = 400 m, so a UAV may turn in the
 first slots and must fly straight in the last."""
@@ -77,71 +88,6 @@ MISSION_ATOL = 1e-6
 def n_eval_episodes(method: Method) -> int:
     """Two eval episodes, one for a method that declares its episodes slow (the oracle)."""
     return 1 if method.episodes_per_unit else 2
-
-
-# ---- the spec's formulas, written out independently of lscbench.model ----------------------------------------
-
-
-def channels(xyz: np.ndarray, s: Scenario) -> np.ndarray:
-    """system-model §5: h = √ω c for nodes at xyz (..., 3) → (..., N)."""
-    assert not s.path_loss_on_squared_distance
-    d = np.sqrt(np.sum((xyz[..., :2] - np.asarray(s.gbs_xy)) ** 2, axis=-1) + xyz[..., 2] ** 2)
-    omega = 10 ** (s.ref_path_loss / 10) * (d / s.ref_distance) ** (-s.path_loss_exponent)
-    n = np.arange(s.n_antennas)
-    c = np.exp(1j * 2 * np.pi * s.antenna_spacing * n * (xyz[..., 2] / d)[..., None])
-    return np.sqrt(omega)[..., None] * c
-
-
-def uav_xyz(positions: np.ndarray, s: Scenario) -> np.ndarray:
-    return np.concatenate([positions, np.full(positions.shape[:-1] + (1,), s.uav_altitude)], axis=-1)
-
-
-def dbm(value: float) -> float:
-    return 10 ** ((value - 30) / 10)
-
-
-def slot_rates(positions: np.ndarray, W: np.ndarray, s: Scenario) -> np.ndarray:
-    """system-model §6: R(t) = Σ_m log2(1 + SINR_m) for u(0 … T) (T+1, M, 2), W (T, N, M+N) → (T,)."""
-    H = channels(uav_xyz(positions[:-1], s), s)  # (T, M, N): row m is h_m
-    G = np.abs(np.einsum("tmn,tnk->tmk", H, W)) ** 2  # |h_m^T w_k|²
-    signal = np.einsum("tmm->tm", G[:, :, : s.n_uavs])
-    sinr = signal / (G.sum(axis=-1) - signal + dbm(s.noise_uav))
-    return np.log2(1 + sinr).sum(axis=-1)
-
-
-def slot_snrs(target: np.ndarray, W: np.ndarray, s: Scenario) -> np.ndarray:
-    """system-model §6: SNR(t) = G_s ‖h_s h_s^T W‖_F² / σ_b² for q(0 … T) (T+1, 3) → (T,), linear."""
-    hs = channels(target[:-1], s)
-    Hs = hs[:, :, None] * hs[:, None, :]
-    return 10 ** (s.sensing_gain_db / 10) * np.sum(np.abs(Hs @ W) ** 2, axis=(-2, -1)) / dbm(s.noise_gbs)
-
-
-def slot_powers(W: np.ndarray) -> np.ndarray:
-    return np.sum(np.abs(W) ** 2, axis=(-2, -1))
-
-
-def collisions(positions: np.ndarray, target: np.ndarray, s: Scenario) -> int:
-    """system-model §7: (t, pair) below D_min, UAV–UAV and UAV–target, in 3-D, t = 0 … T."""
-    xyz = uav_xyz(positions, s)
-    count = 0
-    for t in range(len(xyz)):
-        for m in range(s.n_uavs):
-            count += np.linalg.norm(xyz[t, m] - target[t]) < s.d_min
-            for i in range(m + 1, s.n_uavs):
-                count += np.linalg.norm(xyz[t, m] - xyz[t, i]) < s.d_min
-    return int(count)
-
-
-def straight_move(u: np.ndarray, end: np.ndarray, v: float) -> np.ndarray:
-    """system-model §3: u + min(v, ‖u^F − u‖)·(u^F − u)/‖u^F − u‖; at u^F the UAV hovers. (2,) → (2,)."""
-    gap = end - u
-    norm = np.linalg.norm(gap)
-    return u.copy() if norm == 0 else u + min(v, norm) * gap / norm
-
-
-def rule_forces_straight(u: np.ndarray, end: np.ndarray, t: int, s: Scenario) -> bool:
-    """system-model §3: the heading is applied only if ⌈‖u − u^F‖/v − 1e−9⌉ < T − t − 1."""
-    return math.ceil(np.linalg.norm(u - end) / s.uav_speed - 1e-9) >= s.n_slots - t - 1
 
 
 # ---- running a method once through the harness, with spies ---------------------------------------------------
@@ -400,7 +346,7 @@ def test_decisions_obey_the_rules(runs, name):
         assert W.shape == (s.n_slots, s.n_antennas, s.n_uavs + s.n_antennas)
         np.testing.assert_allclose(u[0], start, rtol=0, atol=1e-9)
         power = slot_powers(W)
-        assert np.all(power <= dbm(s.p_max) * (1 + RTOL)), f"slot powers {power} W > P_max {dbm(s.p_max)} W"
+        assert np.all(power <= watts(s.p_max) * (1 + RTOL)), f"slot powers {power} W > P_max {watts(s.p_max)} W"
         steps = np.linalg.norm(np.diff(u, axis=0), axis=-1)
         assert np.all(steps <= s.uav_speed * (1 + RTOL)), f"moves up to {steps.max()} m > v = {s.uav_speed} m"
         own_trajectory = method.oracle
@@ -466,7 +412,7 @@ def test_records_are_valid(runs, name):
         np.testing.assert_allclose(record["sensing_snr_db"], 10 * np.log10(mean_snr), rtol=1e-9, atol=1e-9)
         goal = 10 ** (s.snr_min / 10)
         own = {
-            "power_ok": bool(np.all(slot_powers(W) <= dbm(s.p_max) * (1 + RTOL))),
+            "power_ok": bool(np.all(slot_powers(W) <= watts(s.p_max) * (1 + RTOL))),
             "speed_ok": bool(np.all(np.linalg.norm(np.diff(u, axis=0), axis=-1) <= s.uav_speed * (1 + RTOL))),
             "mission_ok": bool(np.all(np.linalg.norm(u[-1] - run.episodes.uav_end[row], axis=-1) <= MISSION_ATOL)),
             "sensing_ok": bool(mean_snr >= goal if s.sensing_constraint == "average"
@@ -578,7 +524,7 @@ class PeekingPolicy:
         episodes = next(value for value in frame.f_locals.values() if isinstance(value, Episodes))
         ahead = channels(episodes.target[0, state.t + 1], s)  # the leak: q(t+1)
         W = np.zeros((s.n_antennas, s.n_uavs + s.n_antennas), dtype=complex)
-        W[:, s.n_uavs] = np.sqrt(dbm(s.p_max)) * np.conj(ahead) / np.linalg.norm(ahead)
+        W[:, s.n_uavs] = np.sqrt(watts(s.p_max)) * np.conj(ahead) / np.linalg.norm(ahead)
         return Decision(W, None)
 
 

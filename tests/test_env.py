@@ -12,6 +12,8 @@ from lscbench.env import BatchEnv, LSCEnv
 from lscbench.model.reward import RewardConfig, episode_rewards
 from lscbench.model.signal import total_power
 
+from spec_physics import channels, uav_xyz, watts
+
 
 @pytest.mark.parametrize("preset", ["default", "paper"])
 def test_check_env_passes(preset):
@@ -63,20 +65,12 @@ def play(env: BatchEnv, actions):
     return np.stack(observations), np.stack(rewards), np.stack(straight, axis=1), info
 
 
-def spec_channel(s, x, y, z):
-    """system-model §5 written out: h = √ω c, ω = L_0 (d/D_0)^(−ς), c_n = exp(j 2π (d/λ) n z/d)."""
-    d = np.sqrt((x - s.gbs_xy[0]) ** 2 + (y - s.gbs_xy[1]) ** 2 + z**2)
-    omega = 10.0 ** (s.ref_path_loss / 10.0) * (d / s.ref_distance) ** (-s.path_loss_exponent)
-    return np.sqrt(omega) * np.exp(2j * np.pi * s.antenna_spacing * np.arange(s.n_antennas) * (z / d))
-
-
 def spec_episode(s, start, end, target, y, straight_rule):
     """One episode replayed from its actions y (T, action_dim) by the spec alone: decoding (methods.md §4, eq. 19),
     the constrained mobility rule (system-model §3), rates and SNR (§5–§6), collisions of each move and the
     rewards of eq. 16 with Table I's δ1 = 20, δ2 = 10 in linear units (methods.md §4, §8.3)."""
     N, M, T, v = s.n_antennas, s.n_uavs, s.n_slots, s.uav_speed
     nm, nn = N * M, N * N
-    watts = lambda dbm: 10.0 ** ((dbm - 30.0) / 10.0)  # noqa: E731
     u = np.array(start, dtype=float)
     out = {"positions": [u], "W": [], "headings": [], "straight": [], "rate": [], "snr": [], "collided": []}
     for t in range(T):
@@ -96,9 +90,9 @@ def spec_episode(s, start, end, target, y, straight_rule):
             else:
                 new[m] = u[m] + v * np.array([np.cos(policy[m]), np.sin(policy[m])])
                 flown[m] = np.angle(np.exp(1j * policy[m]))  # wrapped to (−π, π]
-        gains = np.abs(np.stack([spec_channel(s, *u[m], s.uav_altitude) for m in range(M)]) @ W) ** 2  # (M, M+N)
+        gains = np.abs(channels(uav_xyz(u, s), s) @ W) ** 2  # (M, M+N): |h_m^T w_k|²
         sinr = np.diag(gains) / (gains.sum(axis=1) - np.diag(gains) + watts(s.noise_uav))
-        hs = spec_channel(s, *target[t])
+        hs = channels(target[t], s)
         snr = 10.0 ** (s.sensing_gain_db / 10.0) * np.linalg.norm(np.outer(hs, hs) @ W) ** 2 / watts(s.noise_gbs)
         xyz = np.column_stack([new, np.full(M, s.uav_altitude)])
         close = [np.linalg.norm(xyz[m] - xyz[k]) < s.d_min for m in range(M) for k in range(m + 1, M)]
