@@ -142,21 +142,29 @@ def _secular_mu(d: np.ndarray, c2: np.ndarray, newton_steps: int = 30) -> np.nda
     """The μ ≥ 0 with Σ_i c2_i / (d_i + μ)² = 1, or 0 where that sum is already ≤ 1 at μ = 0.
 
     d (..., N) ≥ 0 eigenvalues, c2 (..., N) ≥ 0 squared coefficients. φ(μ) = p(μ)^(−1/2) − 1 is concave and
-    increasing, so Newton's method from the left converges monotonically to the root; it starts at the lower
-    bound ‖c‖ − max d (since p(μ) ≥ ‖c‖² / (max d + μ)²).
+    increasing, so Newton's method from the left converges monotonically to the root. It starts at the larger of
+    two lower bounds, ‖c‖ − max d (since p(μ) ≥ ‖c‖² / (max d + μ)²) and max_i (|c_i| − d_i) (since
+    p(μ) ≥ c2_i / (d_i + μ)² for every i).
     """
     with np.errstate(divide="ignore", invalid="ignore"):
-        p0 = np.sum(np.where(c2 > 0, c2 / d**2, 0.0), axis=-1)
+        p0 = np.where(c2 > 0, c2 / d**2, 0.0).sum(axis=-1)
     free = (p0 <= 1.0) & np.all((d > 0) | (c2 == 0), axis=-1)
-    norm_c = np.sqrt(np.sum(c2, axis=-1))
-    mu = np.maximum(norm_c - np.max(d, axis=-1), 1e-14 * (np.max(d, axis=-1) + norm_c + 1e-300))
+    d_max = d.max(axis=-1)
+    norm_c = np.sqrt(c2.sum(axis=-1))
+    mu = np.maximum(np.maximum(norm_c - d_max, (np.sqrt(c2) - d).max(axis=-1)),
+                    1e-14 * (d_max + norm_c + 1e-300))
+    # From the left φ ≤ 0, so φ > 0 means the start is already past the root. That happens only where the start's
+    # floor exceeds a root near 0 (a coefficient of rounding size, ~1e-28, on a zero eigenvalue): Newton cannot
+    # move such a μ, so it is done, and must not hold the batch's loop to its last step.
+    searching = ~free
     for _ in range(newton_steps):
-        denom = d + mu[..., None]
-        p = np.sum(c2 / denom**2, axis=-1)
-        phi = p**-0.5 - 1.0
-        dphi = p**-1.5 * np.sum(c2 / denom**3, axis=-1)
+        inverse = 1.0 / (d + mu[..., None])
+        terms = c2 * inverse * inverse
+        root = np.sqrt(terms.sum(axis=-1))  # p^(1/2)
+        phi = 1.0 / root - 1.0
+        dphi = (terms * inverse).sum(axis=-1) / (root * root * root)
         mu = np.maximum(mu - phi / np.where(dphi > 0, dphi, np.inf), mu)
-        if np.all((np.abs(phi) < 1e-12) | free):
+        if not np.any(searching & (phi <= -1e-12)):
             break
     return np.where(free, 0.0, mu)
 
@@ -171,7 +179,8 @@ def _wmmse_step(slots: _Slots, V: np.ndarray, weight: np.ndarray) -> np.ndarray:
     own = np.diagonal(G[..., :m], axis1=-2, axis2=-1)  # a_m^T v_m
     u = own / total  # MMSE receivers
     omega = total / (total - (own.real**2 + own.imag**2))  # 1 + SINR_m
-    A = np.einsum("...mi,...m,...mj->...ij", np.conj(a), omega * (u.real**2 + u.imag**2), a)
+    weighted = np.conj(a) * (omega * (u.real**2 + u.imag**2))[..., None]
+    A = np.swapaxes(weighted, -1, -2) @ a
     B = np.zeros_like(V)
     B[..., :m] = np.swapaxes(np.conj(a), -1, -2) * (omega * u)[..., None, :]
     kappa = LN2 * weight  # the objective in nats per unit of sensing energy

@@ -256,18 +256,20 @@ class SCAOracle(OracleMethod):
             # a UAV leaves its beam), so the NLP also moves under the RZF beams of the same positions, which pull
             # differently; each move is scored with the old beams and with beams refitted on it.
             rzf = zf_share_beams(uav_channels(positions[:-1], s), hs, s, 0.0)
-            candidates = []
-            for W in (beams.W[0], rzf):
-                moved = nlp.solve(W, target, positions)
-                # IPOPT's status is advisory: a move counts when its positions pass the harness's own checks.
-                if not (np.all(np.isfinite(moved.positions)) and speed_met(moved.positions, s.uav_speed)):
-                    continue
-                # The SNR does not depend on the UAVs, so the old beams still meet the requirement on the new path.
-                candidates.append((self._score(moved.positions, beams.W[0], target, hs, s), moved.positions, beams))
-                refit = self._beams(moved.positions, hs, s, hint=beams.lam)
-                candidates.append((self._score(moved.positions, refit.W[0], target, hs, s), moved.positions, refit))
-            if not candidates:
+            moves = [nlp.solve(W, target, positions).positions for W in (beams.W[0], rzf)]
+            # IPOPT's status is advisory: a move counts when its positions pass the harness's own checks.
+            moves = [p for p in moves if np.all(np.isfinite(p)) and speed_met(p, s.uav_speed)]
+            if not moves:
                 break
+            # Both moves' beams are refitted in one λ search (its episodes are searched independently), so the
+            # engine runs on both at once instead of one after the other.
+            refits = self._beams(np.stack(moves), hs, s, hint=np.full(len(moves), beams.lam[0]))
+            candidates = []
+            for k, moved in enumerate(moves):
+                # The SNR does not depend on the UAVs, so the old beams still meet the requirement on the new path.
+                candidates.append((self._score(moved, beams.W[0], target, hs, s), moved, beams))
+                refit = refits.select([k])
+                candidates.append((self._score(moved, refit.W[0], target, hs, s), moved, refit))
             best_score, best_positions, best_beams = max(candidates, key=lambda c: c[0])
             if best_score <= score:
                 break
@@ -282,8 +284,11 @@ class SCAOracle(OracleMethod):
 
     @staticmethod
     def _beams(positions: np.ndarray, hs: np.ndarray, scenario: Scenario, hint=None) -> EpisodeBeams:
-        Hc = uav_channels(positions[:-1], scenario)
-        return fit_episode_beams(Hc[None], hs[None], scenario, hint=hint)
+        """The least-slack beams of one path (T+1, M, 2) or of several (E, T+1, M, 2), under the target's
+        channels hs (T, N)."""
+        paths = positions if positions.ndim == 4 else positions[None]
+        Hc = uav_channels(paths[:, :-1], scenario)
+        return fit_episode_beams(Hc, np.broadcast_to(hs, (len(paths),) + hs.shape), scenario, hint=hint)
 
     @staticmethod
     def _collision_free(positions: np.ndarray, target: np.ndarray, scenario: Scenario) -> bool:
