@@ -138,39 +138,53 @@ def _starts(Hc: np.ndarray, slots: _Slots, scenario: Scenario, seed: int) -> np.
     return np.stack(starts)
 
 
-def _secular_mu(d: np.ndarray, c2: np.ndarray, newton_steps: int = 30) -> np.ndarray:
+def _secular_mu(d: np.ndarray, c2: np.ndarray, warm: np.ndarray | None = None, newton_steps: int = 30
+                ) -> np.ndarray:
     """The μ ≥ 0 with Σ_i c2_i / (d_i + μ)² = 1, or 0 where that sum is already ≤ 1 at μ = 0.
 
     d (..., N) ≥ 0 eigenvalues, c2 (..., N) ≥ 0 squared coefficients. φ(μ) = p(μ)^(−1/2) − 1 is concave and
     increasing, so Newton's method from the left converges monotonically to the root. It starts at the larger of
     two lower bounds, ‖c‖ − max d (since p(μ) ≥ ‖c‖² / (max d + μ)²) and max_i (|c_i| − d_i) (since
-    p(μ) ≥ c2_i / (d_i + μ)² for every i).
+    p(μ) ≥ c2_i / (d_i + μ)² for every i), or, given ``warm`` (...), the μ of the previous step of the same
+    problem, one Newton step from there: from either side of the root that step lands at or left of it (the
+    tangent of a concave function lies above it), and a few steps then reach it where some ten do from the bound.
     """
     with np.errstate(divide="ignore", invalid="ignore"):
         p0 = np.where(c2 > 0, c2 / d**2, 0.0).sum(axis=-1)
     free = (p0 <= 1.0) & np.all((d > 0) | (c2 == 0), axis=-1)
     d_max = d.max(axis=-1)
     norm_c = np.sqrt(c2.sum(axis=-1))
-    mu = np.maximum(np.maximum(norm_c - d_max, (np.sqrt(c2) - d).max(axis=-1)),
-                    1e-14 * (d_max + norm_c + 1e-300))
-    # From the left φ ≤ 0, so φ > 0 means the start is already past the root. That happens only where the start's
-    # floor exceeds a root near 0 (a coefficient of rounding size, ~1e-28, on a zero eigenvalue): Newton cannot
-    # move such a μ, so it is done, and must not hold the batch's loop to its last step.
-    searching = ~free
-    for _ in range(newton_steps):
+    lowest = np.maximum(np.maximum(norm_c - d_max, (np.sqrt(c2) - d).max(axis=-1)),
+                        1e-14 * (d_max + norm_c + 1e-300))
+
+    def newton(mu):
         inverse = 1.0 / (d + mu[..., None])
         terms = c2 * inverse * inverse
         root = np.sqrt(terms.sum(axis=-1))  # p^(1/2)
         phi = 1.0 / root - 1.0
         dphi = (terms * inverse).sum(axis=-1) / (root * root * root)
-        mu = np.maximum(mu - phi / np.where(dphi > 0, dphi, np.inf), mu)
-        if not np.any(searching & (phi <= -1e-12)):
+        return mu - phi / np.where(dphi > 0, dphi, np.inf), phi
+
+    mu = lowest if warm is None else np.maximum(newton(np.maximum(warm, lowest))[0], lowest)
+    # From the left φ ≤ 0, so φ > 0 means the start is already past the root. That happens only where the start's
+    # floor exceeds a root near 0 (a coefficient of rounding size, ~1e-28, on a zero eigenvalue): Newton cannot
+    # move such a μ, so it is done, and must not hold the batch's loop to its last step.
+    # A problem stops where it converged, so its μ does not depend on how long the others in the batch take.
+    searching = ~free
+    for _ in range(newton_steps):
+        step, phi = newton(mu)
+        searching = searching & (phi <= -1e-12)
+        if not np.any(searching):
             break
+        mu = np.where(searching, np.maximum(step, mu), mu)
     return np.where(free, 0.0, mu)
 
 
-def _wmmse_step(slots: _Slots, V: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """One minorise–maximise step from V (..., N, M+1) at per-problem weights (...) (bits per unit energy)."""
+def _wmmse_step(slots: _Slots, V: np.ndarray, weight: np.ndarray, warm: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+    """One minorise–maximise step from V (..., N, M+1) at per-problem weights (...) (bits per unit energy).
+    Returns the new V and the step's power multiplier μ (...) (None under an energy floor), which warm-starts
+    the next step's (``warm``)."""
     m = slots.a.shape[-2]
     a = slots.a
     G = a @ V  # (..., M, K): a_m^T v_k
@@ -191,15 +205,16 @@ def _wmmse_step(slots: _Slots, V: np.ndarray, weight: np.ndarray) -> np.ndarray:
     QH = np.swapaxes(np.conj(Q), -1, -2)
     C = QH @ B
     if slots.goal is None:
-        X = _power_limited(d, C)[0]
+        X, mu = _power_limited(d, C, warm)
     else:
-        X = _energy_floored(d, C, (QH @ slots.e[..., None])[..., 0], proj, slots.goal)
-    return _unit_power(Q @ X)
+        X, mu = _energy_floored(d, C, (QH @ slots.e[..., None])[..., 0], proj, slots.goal), None
+    return _unit_power(Q @ X), mu
 
 
-def _power_limited(d: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _power_limited(d: np.ndarray, C: np.ndarray, warm: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """In the eigenbasis of A (eigenvalues d (..., N)): X = (D + μI)⁻¹ C with the μ of the power budget."""
-    mu = _secular_mu(d, np.sum(C.real**2 + C.imag**2, axis=-1))
+    mu = _secular_mu(d, np.sum(C.real**2 + C.imag**2, axis=-1), warm)
     return C / (d + mu[..., None])[..., None], mu
 
 
@@ -269,18 +284,22 @@ def _squarem(slots: _Slots, V: np.ndarray, weight: np.ndarray, max_cycles: int, 
     value = _feasible_objective(slots, V, weight)
     converged = np.zeros(value.shape, dtype=bool)
     active = np.arange(len(value))
+    mu = None  # each problem's last power multiplier, once it has one
     steps = 0
     for _ in range(max_cycles):
         if not len(active):
             break
         sub, w, V0, v0 = _subset(slots, active), weight[active], V[active], value[active]
-        V1 = _wmmse_step(sub, V0, w)
-        V2 = _wmmse_step(sub, V1, w)
+        V1, mu1 = _wmmse_step(sub, V0, w, None if mu is None else mu[active])
+        V2, mu2 = _wmmse_step(sub, V1, w, mu1)
         r, v = V1 - V0, V2 - 2 * V1 + V0
         norm_r = np.sqrt(np.sum(r.real**2 + r.imag**2, axis=(-2, -1)))
         norm_v = np.sqrt(np.sum(v.real**2 + v.imag**2, axis=(-2, -1)))
         alpha = np.minimum(-norm_r / np.where(norm_v > 0, norm_v, 1.0), -1.0)[:, None, None]
-        V3 = _wmmse_step(sub, _unit_power(V0 - 2 * alpha * r + alpha**2 * v), w)
+        V3, mu3 = _wmmse_step(sub, _unit_power(V0 - 2 * alpha * r + alpha**2 * v), w, mu2)
+        if mu3 is not None:
+            mu = np.zeros(len(value)) if mu is None else mu
+            mu[active] = mu3
         steps += 3
         f2, f3 = _feasible_objective(sub, V2, w), _feasible_objective(sub, V3, w)
         candidate = np.where((f3 >= f2)[:, None, None], V3, V2)
