@@ -5,7 +5,8 @@ Both environments share one implementation of the dynamics, the one in ``BatchEn
 
 The formulation options beyond the paper (methods.md §9) are ``BatchEnv`` options (an ``encoding.Formulation``
 and ``RewardConfig.sensing_attribution``) and, for Gymnasium learners, the wrappers ``TimeFeature``,
-``SpanBeams`` and ``SlotSensingPenalty`` around ``LSCEnv``, which call the same functions.
+``SpanBeams`` and ``SlotSensingPenalty`` around ``LSCEnv``, which call the same functions. So is the safety
+layer (``lscbench.model.safety``): ``BatchEnv(safety=True)``, and the wrapper ``SafetyLayer`` around ``LSCEnv``.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from lscbench.model.constraints import collision_violations
 from lscbench.model.mobility import move_uavs, must_fly_straight
 from lscbench.model.record import episode_record
 from lscbench.model.reward import RewardConfig, episode_rewards, immediate_rewards, step_sensing_penalty
+from lscbench.model.safety import safe_headings
 from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.model.signal import sensing_snr, sum_rate
 
@@ -33,7 +35,10 @@ class BatchEnv:
 
     After ``reset()``, each ``step`` advances every episode by one slot. The full history is kept:
     ``positions`` (B, T+1, M, 2) m, ``W`` (B, T, N, M+N), ``rate`` (B, T) bps/Hz, ``snr`` (B, T) linear,
-    ``collided`` (B, T) for the move of each slot, ``headings`` (B, T, M) rad as flown.
+    ``collided`` (B, T) for the move of each slot, ``headings`` (B, T, M) rad as flown. With ``safety``, the
+    safety layer replaces proposed headings before the UAVs move (methods.md §9); each step's info then holds
+    ``safety_changed`` (B, M), the UAVs whose move it replaced, and ``safe`` (B,), False where it found no move
+    from which a collision-free completion exists.
     """
 
     def __init__(
@@ -43,10 +48,12 @@ class BatchEnv:
         straight_rule: bool = True,
         reward: RewardConfig = RewardConfig(),
         formulation: Formulation = Formulation(),
+        safety: bool = False,
     ) -> None:
         self.scenario = scenario
         self.episodes = episodes
         self.straight_rule = straight_rule
+        self.safety = safety
         self.reward_config = reward
         self.formulation = formulation
         self.scale = state_scale(scenario)
@@ -109,6 +116,11 @@ class BatchEnv:
             straight = must_fly_straight(u, u_end, t, s.n_slots, s.uav_speed)
         else:
             straight = np.zeros(u.shape[:-1], dtype=bool)
+        safety: dict[str, Any] = {}
+        if self.safety and next_positions is None:
+            move = safe_headings(u, u_end, headings, straight, t, s)
+            headings, straight = move.headings, move.straight
+            safety = {"safety_changed": move.changed, "safe": move.safe}
         rate = sum_rate(self._Hc, W, s.noise_uav_w)
         snr = sensing_snr(self._hs[:, t], W, s.noise_gbs_w, s.sensing_gain_lin)
         new_u, flown = move_uavs(u, u_end, headings, straight, s.uav_speed)
@@ -129,6 +141,7 @@ class BatchEnv:
             "snr": snr,
             "collided": collided,
             "straight": straight,
+            **safety,
         }
         if done:
             info["slot_rewards"] = episode_rewards(self.rate, self.collided, self.snr, s, cfg)
@@ -268,6 +281,16 @@ def with_options(env: gym.Env, formulation: Formulation, sensing_attribution: st
     if formulation.action_space == "span":
         env = SpanBeams(env)
     return env
+
+
+class SafetyLayer(gym.Wrapper):
+    """Switches on the safety layer of the ``BatchEnv`` that plays each episode, as ``BatchEnv(safety=True)``
+    does; the step's info gains ``safety_changed`` (M,) and ``safe``."""
+
+    def reset(self, **kwargs):
+        observation, info = self.env.reset(**kwargs)
+        _core(self.env).safety = True
+        return observation, info
 
 
 class RecordEpisodes(gym.Wrapper):

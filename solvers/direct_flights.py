@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from lscbench.model.constraints import collision_violations, speed_met
+from lscbench.model.constraints import speed_met, uav_pair_violations
 from lscbench.model.mobility import straight_flight_path
 from lscbench.model.scenario import Scenario
 from solvers.trajectory import MARGIN, speed_constraints
@@ -47,11 +47,8 @@ class DirectFlights:
 
 
 def uav_violations(positions: np.ndarray, scenario: Scenario) -> int:
-    """UAV–UAV pairs closer than D_min, summed over t = 0 … T: positions (T+1, M, 2) → int. A target placed far
-    above every UAV takes the target out of ``collision_violations``'s count."""
-    s = scenario
-    far = np.broadcast_to([0.0, 0.0, s.uav_altitude + 1e3 * (1 + s.d_min)], positions.shape[:-2] + (3,))
-    return int(np.sum(collision_violations(positions, s.uav_altitude, far, s.d_min)))
+    """UAV–UAV pairs closer than D_min, summed over t = 0 … T: positions (T+1, M, 2) → int."""
+    return int(np.sum(uav_pair_violations(positions, scenario.d_min)))
 
 
 class DirectFlightNLP:

@@ -17,6 +17,7 @@ from lscbench.episodes import Episodes
 from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.constraints import collision_surrogate
 from lscbench.model.mobility import move_uavs, must_fly_straight
+from lscbench.model.safety import safe_headings
 from lscbench.model.scenario import Scenario
 from lscbench.model.signal import sensing_snr, sum_rate
 
@@ -56,11 +57,14 @@ def rollout(
     formulation: Formulation = Formulation(),
     beams: Beamformer | None = None,
     sharpness: float = 10.0,
+    safety: bool = False,
 ) -> Rollout:
     """Play ``episodes`` with ``actor`` (float32 sequence net: (B, 1, state_dim), h → (B, 1, action_dim), h).
 
     With ``beams`` the actor's beam outputs are unused: once the positions are known, ``beams`` chooses every
-    slot's W from the detached channels, and the rates differentiate through the channels alone.
+    slot's W from the detached channels, and the rates differentiate through the channels alone. With
+    ``safety`` the safety layer moves the UAVs as ``BatchEnv(safety=True)`` does; a heading it replaces is a
+    constant, as one the rule overrides is.
     """
     s = scenario
     device = next(actor.parameters()).device
@@ -78,6 +82,12 @@ def rollout(
             straight = must_fly_straight(u.detach(), u_end, t, s.n_slots, s.uav_speed)
         else:
             straight = torch.zeros(u.shape[:-1], dtype=torch.bool, device=device)
+        if safety:
+            move = safe_headings(*(a.detach().cpu().numpy() for a in (u, u_end, headings, straight)), t, s)
+            replaced = torch.as_tensor(move.changed, device=device)
+            headings = torch.where(replaced, torch.as_tensor(move.headings, dtype=headings.dtype, device=device),
+                                   headings)
+            straight = torch.as_tensor(move.straight, device=device)
         u, _ = move_uavs(u, u_end, headings, straight, s.uav_speed)
         positions.append(u)
         Hcs.append(Hc)

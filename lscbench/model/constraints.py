@@ -39,17 +39,27 @@ def _pairs(m: int) -> tuple[list[int], list[int]]:
     return [i for i in range(m) for _ in range(i + 1, m)], [j for i in range(m) for j in range(i + 1, m)]
 
 
-def _squared_separations(positions, altitude: float, target):
-    """Squared distances of the unordered UAV pairs (..., M(M−1)/2) and of each UAV to the target (..., M).
-
-    All UAVs fly at ``altitude``, so UAV–UAV distances are horizontal; squared distances avoid square roots.
-    """
-    xp = namespace(positions, target)
+def _squared_pair_separations(positions):
+    """Squared distances of the unordered UAV pairs: (..., M, 2) → (..., M(M−1)/2). All UAVs fly at one
+    altitude, so UAV–UAV distances are horizontal; squared distances avoid square roots."""
+    xp = namespace(positions)
     first, second = _pairs(positions.shape[-2])
     pair = positions[..., first, :] - positions[..., second, :]
+    return xp.sum(pair**2, axis=-1)
+
+
+def _squared_separations(positions, altitude: float, target):
+    """Squared distances of the unordered UAV pairs (..., M(M−1)/2) and of each UAV to the target (..., M)."""
+    xp = namespace(positions, target)
     to_target = positions - target[..., None, :2]
     dz2 = (altitude - target[..., 2:3]) ** 2
-    return xp.sum(pair**2, axis=-1), xp.sum(to_target**2, axis=-1) + dz2
+    return _squared_pair_separations(positions), xp.sum(to_target**2, axis=-1) + dz2
+
+
+def uav_pair_violations(positions, d_min: float):
+    """UAV pairs closer than D_min, the UAV–UAV part of ``collision_violations``: (..., M, 2) → int (...)."""
+    xp = namespace(positions)
+    return xp.sum(xp.astype(_squared_pair_separations(positions) < d_min**2, xp.int64), axis=-1)
 
 
 def collision_violations(positions, altitude: float, target, d_min: float):
