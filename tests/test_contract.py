@@ -359,17 +359,40 @@ def test_decisions_obey_the_rules(runs, name):
                     np.testing.assert_allclose(u[t + 1], decision.next_positions, rtol=0, atol=1e-9)
                     continue
                 for m in range(s.n_uavs):
+                    straight = straight_move(u[t, m], end[m], s.uav_speed)
                     if decision.headings is None or (method.straight_rule and rule_forces_straight(u[t, m], end[m],
                                                                                                    t, s)):
-                        expected = straight_move(u[t, m], end[m], s.uav_speed)
+                        expected = straight
                     else:
                         a = decision.headings[m]
                         expected = u[t, m] + s.uav_speed * np.array([np.cos(a), np.sin(a)])
+                    if method.safety and not np.allclose(u[t + 1, m], expected, rtol=0, atol=1e-9):
+                        # The safety layer replaced the move (methods.md §9): by the straight one, or by a heading.
+                        assert (np.allclose(u[t + 1, m], straight, rtol=0, atol=1e-9)
+                                or math.isclose(np.linalg.norm(u[t + 1, m] - u[t, m]), s.uav_speed, rel_tol=1e-9))
+                        continue
                     np.testing.assert_allclose(u[t + 1, m], expected, rtol=0, atol=1e-9,
                                                err_msg=f"UAV {m}'s move in slot {t} breaks system-model §3")
+        if method.safety and min_pair_distance(straight_flights(start, end, s)) >= s.d_min:
+            # From straight flights that keep D_min, the layer keeps every pair of UAVs apart to the end.
+            assert min_pair_distance(u) >= s.d_min, f"{name} flew UAVs {min_pair_distance(u)} m apart"
         if method.straight_rule or own_trajectory:
             miss = np.linalg.norm(u[-1] - end, axis=-1)
             assert np.all(miss <= MISSION_ATOL), f"u(T) misses u^F by {miss} m"
+
+
+def min_pair_distance(u: np.ndarray) -> float:
+    """The smallest horizontal distance between two UAVs over a path (T+1, M, 2), by loops."""
+    return min(float(np.linalg.norm(u[t, i] - u[t, j]))
+               for t in range(len(u)) for i in range(u.shape[1]) for j in range(i + 1, u.shape[1]))
+
+
+def straight_flights(start: np.ndarray, end: np.ndarray, s: Scenario) -> np.ndarray:
+    """Every UAV flown straight home for T slots: (T+1, M, 2)."""
+    path = [start]
+    for _ in range(s.n_slots):
+        path.append(np.array([straight_move(path[-1][m], end[m], s.uav_speed) for m in range(s.n_uavs)]))
+    return np.stack(path)
 
 
 @pytest.mark.parametrize("name", NAMES)

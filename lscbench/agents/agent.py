@@ -109,7 +109,7 @@ class Agent:
 
     def make_env(self, episodes: Episodes) -> BatchEnv:
         c = self.config
-        return BatchEnv(self.scenario, episodes, c.straight_rule, c.reward(), self.formulation)
+        return BatchEnv(self.scenario, episodes, c.straight_rule, c.reward(), self.formulation, c.safety)
 
     # Training -------------------------------------------------------------------------------------------------
 

@@ -64,7 +64,7 @@ def train_apg(actor: torch.nn.Module, optimiser: torch.optim.Optimizer, rng: np.
     for step in range(c.gradient_steps):
         rows = np.sort(rng.integers(0, len(episodes), size=c.batch_episodes))
         batch = episodes.select(rows)
-        played = rollout(actor, s, batch, c.straight_rule, c.formulation(), beams, c.collision_sharpness)
+        played = rollout(actor, s, batch, c.straight_rule, c.formulation(), beams, c.collision_sharpness, c.safety)
         returns = training_return(played, design, reward)
         optimiser.zero_grad()
         (-torch.mean(returns) / s.n_slots).backward()

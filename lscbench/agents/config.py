@@ -31,6 +31,8 @@ class AgentConfig:
     """Symmetric experience augmentation with Λ(ω) UAV permutations per sampled episode."""
     straight_rule: bool = True
     """Apply the straight-flight rule (the paper's constrained noise exploration); off for CNE."""
+    safety: bool = False
+    """Environment: fly through the safety layer (``lscbench.model.safety``, §9) in training and evaluation."""
     observe_mission: bool = False
     """Append each UAV's offset to its destination and (T − t)/T to the state."""
     time_feature: bool = False

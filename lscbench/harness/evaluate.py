@@ -141,10 +141,10 @@ def rollout_causal(
     method: CausalMethod, scenario: Scenario, episodes: Episodes, row: int, rng: np.random.Generator
 ) -> Rollout:
     """Drive a causal method through one episode with the shared dynamics."""
-    env = BatchEnv(scenario, episodes.select([row]), straight_rule=method.straight_rule)
+    env = BatchEnv(scenario, episodes.select([row]), straight_rule=method.straight_rule, safety=method.safety)
     env.reset()
     policy = method.start_episode(scenario, Mission(episodes.uav_start[row], episodes.uav_end[row]), rng)
-    decide_s, statuses = 0.0, []
+    decide_s, statuses, replaced = 0.0, [], 0
     for t in range(scenario.n_slots):
         Hc, hs, u = env.current_state()
         tic = time.perf_counter()
@@ -157,8 +157,11 @@ def rollout_causal(
             headings = _checked_array("headings", headings, (scenario.n_uavs,))[None]
         if moved is not None:
             moved = _checked_array("next_positions", moved, (scenario.n_uavs, 2))[None]
-        env.step_decoded(W[None], headings, moved)
+        info = env.step_decoded(W[None], headings, moved)[3]
+        replaced += int(np.sum(info.get("safety_changed", 0)))
     fields = policy.record_fields() if hasattr(policy, "record_fields") else {}
+    if method.safety:
+        fields = dict(fields, safety_changes=replaced)  # UAV moves the safety layer replaced (methods.md §9)
     return Rollout(env.positions[0], env.W[0], 1e3 * decide_s / scenario.n_slots, statuses, fields)
 
 
@@ -215,6 +218,7 @@ def episode_keys(unit: Unit, method: Method, episodes: Episodes, row: int) -> di
     return {
         "method": unit.method,
         "oracle": bool(method.oracle),
+        "safety": bool(method.safety),
         "run": unit.run,
         "episode": int(episodes.index[row]),
         "episode_hash": episodes.hash(row),

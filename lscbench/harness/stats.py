@@ -125,7 +125,8 @@ def summary_table(
     boot: Bootstrap = Bootstrap(),
 ) -> pd.DataFrame:
     """harness §1's summary: one row per scenario × method, the scenarios in order of appearance and, within each,
-    the methods by mean feasible sum-rate, highest first.
+    the methods by mean feasible sum-rate, highest first, the methods run through the safety layer (``-safe``)
+    after the others and ranked apart (methods.md §9), so that a reader sees what the layer buys.
 
     episodes: rows of episodes.parquet. train_s: total training seconds per (scenario_hash, method). by: the
     scenario columns that tell the swept scenarios apart; they lead the table.
@@ -173,6 +174,7 @@ def summary_table(
         if "solver_warnings" in group:  # slots whose solver said "inaccurate" or failed (older results lack it)
             row["solver_warnings"] = int(group["solver_warnings"].sum())
         row["_scenario"], row["_method"] = scenario_hash, method
+        row["_guarded"] = bool(group["safety"].eq(True).any()) if "safety" in group else False  # older units lack it
         rows.append(row)
     table = pd.DataFrame(rows)
     for _, index in table.groupby("_scenario", sort=False).groups.items():
@@ -188,8 +190,9 @@ def summary_table(
         table = table.drop(columns="score")
     order = {h: i for i, h in enumerate(dict.fromkeys(table["_scenario"]))}
     table = table.assign(_order=table["_scenario"].map(order)).sort_values(
-        ["_order", "feasible_sum_rate_mean"], ascending=[True, False], kind="stable", na_position="last")
-    return table.drop(columns=["_scenario", "_method", "_order"]).reset_index(drop=True)
+        ["_order", "_guarded", "feasible_sum_rate_mean"], ascending=[True, True, False], kind="stable",
+        na_position="last")
+    return table.drop(columns=["_scenario", "_method", "_order", "_guarded"]).reset_index(drop=True)
 
 
 def terminal_table(table: pd.DataFrame, by: list[str] = ()) -> str:

@@ -17,6 +17,7 @@ from lscbench.methods.base import (
 from lscbench.methods.registry import get, names, parse_method_list, register
 
 from lscbench.methods import learning, model_based, reference, sb3  # noqa: E402,F401  (registers the methods)
+from lscbench.methods import safe  # noqa: E402,F401  (last: a -safe variant of each method above)
 
 __all__ = [
     "CausalMethod",

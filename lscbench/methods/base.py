@@ -105,6 +105,9 @@ class Method:
     machine, but across CPUs only to about the NLP's own tolerance, so the regression check holds them to theirs."""
     straight_rule: ClassVar[bool] = True
     """Whether the harness applies the straight-flight rule of system-model §3 to the method's headings."""
+    safety: ClassVar[bool] = False
+    """Whether the harness flies the method's headings through the safety layer (methods.md §9): a
+    ``<name>-safe`` method, made by ``lscbench.methods.safe``."""
     episodes_per_unit: ClassVar[int | None] = None
     """Set by a method with nothing to fit whose episodes are slow: the harness then splits its eval episodes into
     units of this many, so that workers overlap them (harness §3)."""
@@ -128,6 +131,10 @@ class Method:
 
 class CausalMethod(Method):
     """A method that decides slot by slot from what it has seen so far."""
+
+    chooses_headings: ClassVar[bool] = True
+    """False for a method that flies its own trajectory by ``Decision.next_positions``: the safety layer, which
+    guards headings, has nothing to change there, and the method gets no ``-safe`` variant."""
 
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> EpisodePolicy:
         raise NotImplementedError

@@ -175,7 +175,8 @@ class APGHybrid(LearningMethod):
         records = self.train(scenario, context, engine_beamformer(design, self.training_lam))
         episodes = make_episodes(scenario, context.fit_episodes, seed=context.seed, split="train")
         with torch.no_grad():
-            flown = rollout(self.agent.actor, scenario, episodes, c.straight_rule, c.formulation()).positions
+            flown = rollout(self.agent.actor, scenario, episodes, c.straight_rule, c.formulation(),
+                            safety=c.safety).positions
         Hc = uav_channels(flown[:, :-1].cpu().numpy(), scenario)
         hs = channel_vector(episodes.target[:, :-1], scenario)
         self.lam, self.regimes = fit_lambda(Hc, hs, design)

@@ -115,6 +115,7 @@ class ZFDirect(CausalMethod):
     """Direct flights, RZF beams, and a matched sensing beam with a fixed power share ρ fitted on train."""
 
     name = "zf-direct"
+    chooses_headings = False
 
     def __init__(self) -> None:
         self.share = 0.0
@@ -202,6 +203,7 @@ class SCADirect(CausalMethod):
     polished by SDR/SCA."""
 
     name = "sca-direct"
+    chooses_headings = False
 
     def __init__(self) -> None:
         self.lam = 0.0

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from lscbench.encoding import Formulation, state_scale
-from lscbench.env import LSCEnv, RecordEpisodes, with_options
+from lscbench.env import LSCEnv, RecordEpisodes, SafetyLayer, with_options
 from lscbench.episodes import make_episodes
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
 from lscbench.methods.registry import register
@@ -99,7 +99,7 @@ class SB3Method(CausalMethod):
         every finished episode with the harness's record function and the return the learner was paid."""
         env = with_options(LSCEnv(scenario, episodes=episodes), self.formulation,
                            "slot" if self.shaped else "episode")
-        return RecordEpisodes(env, on_episode)
+        return RecordEpisodes(SafetyLayer(env) if self.safety else env, on_episode)
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         self.check(scenario)
