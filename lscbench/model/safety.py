@@ -92,8 +92,9 @@ def _choose_one_by_one(u, u_end, proposal, forced, left: int, scenario: Scenario
     home = straight_heading(u, u_end)  # (b, M)
     headings, straight = proposal.copy(), np.ones_like(forced)  # the UAVs not yet decided fly straight
     changed = np.zeros(forced.shape, dtype=bool)
-    lost = np.zeros(b, dtype=int)
     for m in range(m_count):
+        if forced[:, m].all():  # the rule flies this UAV straight in every episode: one move, nothing to choose
+            continue
         # Candidates (b, C): the spaced headings (the proposal first), then the straight move.
         cand_heading = np.concatenate([proposal[:, m : m + 1] + offsets, home[:, m : m + 1]], axis=-1)
         cand_straight = np.zeros(cand_heading.shape, dtype=bool)
@@ -113,5 +114,5 @@ def _choose_one_by_one(u, u_end, proposal, forced, left: int, scenario: Scenario
         headings[:, m] = cand_heading[pick, best]
         straight[:, m] = cand_straight[pick, best]
         changed[:, m] = (best != 0) & ~forced[:, m]  # candidate 0 is the proposal itself
-        lost = total[pick, best]
-    return np.where(straight, home, headings), straight, changed, lost == 0
+    nxt, _ = move_uavs(u, u_end, headings, straight, s.uav_speed)
+    return np.where(straight, home, headings), straight, changed, separations_lost(nxt, u_end, left, s)[1] == 0
