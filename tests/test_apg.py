@@ -75,6 +75,55 @@ def test_training_return_is_eq16_where_nothing_collides():
     np.testing.assert_allclose(training_return(played, s, config).numpy()[clean], env_returns[clean], rtol=1e-9)
 
 
+class FixedOutputs(torch.nn.Module):
+    """An "actor" whose output is one learnable vector y in every slot (beams, then headings y_u = a_u/π)."""
+
+    def __init__(self, y: torch.Tensor) -> None:
+        super().__init__()
+        self.y = torch.nn.Parameter(y)
+
+    def forward(self, x: torch.Tensor, h=None):
+        return self.y.expand(x.shape[0], 1, -1).float(), h
+
+
+def test_the_collision_term_pushes_apart_two_uavs_closer_than_d_min():
+    """Two UAVs 12 m apart that fly towards each other meet at the next slot. The gradient of the training
+    return's collision term, −δ1 Σ_t c̃(t), through the rollout (headings → positions → surrogate) turns them
+    apart: a small ascent step on it raises the term (less charge) and widens their closest approach."""
+    s = Scenario.preset("default").replace(n_uavs=2, n_slots=8, n_antennas=3,
+                                           uav_start_box=((-101.0, -99.0), (90.0, 110.0)),
+                                           uav_end_box=((-61.0, -59.0), (90.0, 110.0)))
+    episodes = make_episodes(s, 1, seed=0, split="train")
+    far_target = np.array([1e4, 1e4, s.uav_altitude])  # the target stays out of the way
+    episodes = dataclasses.replace(episodes, uav_start=np.array([[[-100.0, 94.0], [-100.0, 106.0]]]),
+                                   uav_end=np.array([[[-60.0, 94.0], [-60.0, 106.0]]]),
+                                   target=np.broadcast_to(far_target, episodes.target.shape).copy())
+    config = SCHEMES["apg"]
+    n_beam = 2 * s.n_antennas * s.n_uavs + 2 * s.n_antennas**2
+    y = torch.zeros(n_beam + 2, dtype=torch.float32)
+    y[:n_beam] = 0.1
+    y[n_beam:] = torch.tensor([0.45, -0.45])  # headings ±81°: the two turn towards each other
+    actor = FixedOutputs(y)
+
+    def collision_term():
+        """apg's training return less the same return with no collision charge, and the closest approach."""
+        played = rollout(actor, s, episodes, sharpness=config.collision_sharpness)
+        uncharged = dataclasses.replace(played, collision_surrogate=torch.zeros_like(played.collision_surrogate))
+        term = training_return(played, s, config.reward()) - training_return(uncharged, s, config.reward())
+        gap = torch.linalg.vector_norm(played.positions[0, :, 0] - played.positions[0, :, 1], dim=-1)
+        return term.sum(), gap.min().item()
+
+    term, closest = collision_term()
+    assert closest < s.d_min
+    term.backward()
+    heading_grad = actor.y.grad[n_beam:]
+    assert heading_grad[0] < 0 < heading_grad[1]  # ascent turns UAV 0 (the lower) down and UAV 1 up
+    with torch.no_grad():
+        actor.y += 0.05 * actor.y.grad / actor.y.grad.norm()
+    after, widened = collision_term()
+    assert after.item() > term.item() and widened > closest
+
+
 def test_gradients_reach_every_actor_parameter_and_none_is_nan():
     s = small_scenario()
     agent = Agent(s, SCHEMES["apg"], 0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import matplotlib.image
@@ -236,9 +237,9 @@ def test_usage_errors_are_one_line(capsys):
 
 
 def test_a_rebuild_from_fewer_results_drops_what_they_cannot_support(built, tmp_path):
-    root, _ = built
+    root, built_out = built
     out = tmp_path / "out"
-    assert paper_figs_main.main(figure_args(root, out)) == 0
+    shutil.copytree(built_out, out)  # the outputs of a build from every folder
     assert (out / "fig6_sum_rate_vs_n_slots.png").is_file()
     assert paper_figs_main.main(figure_args(root, out, "--results", str(root / "default"),
                                             "--results", str(root / "vs-n_uavs"))) == 0
