@@ -3,8 +3,9 @@ methods.md §9). The eval split is never touched.
 
 Each trial trains the scheme, with the trial's options, on ``--episodes`` train episodes (training seed
 ``--seed``) and scores the noise-free policy on ``--val-episodes`` val episodes every quarter of its budget: the
-score is the mean over val episodes of the sum-rate, counted only where the sensing requirement is met (so a
-policy that buys rate by dropping sensing scores nothing for that episode). TPE samples; the median pruner stops
+score is the mean feasible sum-rate over val episodes, the sum-rate counted only where every constraint holds
+(D_min, missions, sensing), so a policy that buys rate by a collision or by dropping sensing scores nothing for
+that episode. TPE samples; the median pruner stops
 trials whose intermediate score falls below the median of earlier trials at the same point. The study lives in an
 SQLite file, so the same command resumes it after a kill; ``--trials`` is the study's total.
 """
@@ -82,9 +83,15 @@ class RecordedTrial:
     suggest_float = suggest_categorical = _value
 
 
+SCORE = "feasible"
+"""The name of what a trial scores, part of the study's name: a study scored before the mean feasible sum-rate
+(harness §7), on sum_rate · [sensing met], stays in its file under its own name and is never resumed."""
+
+
 def val_score(records: list[dict[str, Any]]) -> float:
-    """Mean over episodes of sum_rate · [sensing met], bps/Hz."""
-    return float(np.mean([r["sum_rate"] * r["sensing_ok"] for r in records]))
+    """Mean over episodes of the feasible sum-rate (harness §1: sum_rate where every constraint holds, else 0),
+    bps/Hz: a trial whose UAVs collide or miss a mission earns nothing on that episode."""
+    return float(np.mean([r["feasible_sum_rate"] for r in records]))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -136,7 +143,8 @@ def plan_study(args: argparse.Namespace) -> Plan:
         raise ConfigError(f"--study: must be an SQLite file ending in .sqlite or .db, got {args.study!r}")
     stem = args.scenario.rsplit("/", 1)[-1].removesuffix(".toml")
     name = stem if not args.set else f"{stem}-{scenario.content_hash()[:8]}"
-    study_name = f"{args.scheme}-{scenario.content_hash()}-e{args.episodes}-v{args.val_episodes}-s{args.seed}"
+    study_name = (f"{args.scheme}-{scenario.content_hash()}-e{args.episodes}-v{args.val_episodes}-s{args.seed}"
+                  f"-{SCORE}")
     return Plan(args.scheme, scenario, name, args.episodes, args.val_episodes, args.trials, args.timeout, args.jobs,
                 args.seed, f"sqlite:///{args.study}", study_name)
 
@@ -183,6 +191,7 @@ def objective(plan: Plan):
             scores[finished] = val_score(records)
             trial.set_user_attr(f"sensing_ok_share@{finished}", float(np.mean([r["sensing_ok"] for r in records])))
             trial.set_user_attr(f"sum_rate@{finished}", float(np.mean([r["sum_rate"] for r in records])))
+            trial.set_user_attr(f"feasible_share@{finished}", float(np.mean([r["feasible"] for r in records])))
             trial.report(scores[finished], finished)
             if finished < plan.episodes and trial.should_prune():
                 trial.set_user_attr("wall_s", time.perf_counter() - started)
@@ -276,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
             "scheme": plan.scheme, "scenario": plan.scenario_name, "scenario_hash": plan.scenario.content_hash(),
             "study": plan.study_name, "trials_complete": len(full), "trials_pruned": len(done) - len(full),
             "episodes_per_trial": plan.episodes, "val_episodes": plan.val_episodes, "val_score": best.value,
+            "val_score_is": "mean feasible sum-rate",
             "best_trial": best.number, "searched": sorted(best.params), "seed": plan.seed,
             "trials_wall_s": round(wall, 1),
             "commit": study.user_attrs["commit"], "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),

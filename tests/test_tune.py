@@ -64,6 +64,20 @@ def test_a_study_resumes_scores_on_val_only_and_writes_its_best(tmp_path, monkey
     assert len(optuna.load_study(study_name=plan.study_name, storage=plan.storage).trials) == 3
 
 
+def test_a_trial_scores_the_feasible_sum_rate_so_a_collision_earns_nothing():
+    """harness §7: the score is the mean feasible sum-rate on val. Under a requirement every beam meets, an
+    untrained agent's UAVs collide in some val episodes; those count 0, where the older score (rate where sensing
+    is met) paid them."""
+    from lscbench.agents import Agent
+
+    s = Scenario.preset("default").replace(snr_min=-60.0)
+    records = Agent(s, SCHEMES["deeplsc"], 0).evaluate(lscbench.make_episodes(s, 8, seed=0, split="val"))
+    paid_before = [r for r in records if r["sensing_ok"] and not r["feasible"]]
+    assert paid_before  # the case the score must not pay
+    assert tune.val_score(records) == pytest.approx(sum(r["sum_rate"] for r in records if r["feasible"]) / 8)
+    assert tune.val_score(records) < sum(r["sum_rate"] * r["sensing_ok"] for r in records) / 8
+
+
 def test_deeplsc_tuned_without_a_file_is_refused_before_any_work(tmp_path, capsys):
     out = tmp_path / "x"
     assert compare.main(["--methods", "deeplsc-tuned", "--set", "n_uavs=6", "--out", str(out)]) == 2
