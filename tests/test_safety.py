@@ -1,9 +1,11 @@
 """The safety layer (methods.md §9): it keeps D_min between the UAVs to the end, from the current positions alone."""
 
 import numpy as np
+import pandas as pd
 import torch
+from conftest import SMALL_SMOKE
 
-from lscbench import Scenario, make_episodes
+from lscbench import Scenario, compare, make_episodes
 from lscbench.agents import SCHEMES, Agent
 from lscbench.agents.rollout import rollout
 from lscbench.env import BatchEnv, LSCEnv, SafetyLayer
@@ -125,3 +127,20 @@ def test_a_replaced_heading_passes_no_gradient_and_a_kept_one_does():
 
     assert all(gradient(b, m) == 0 for b, m in np.argwhere(replaced))
     assert all(gradient(b, m) > 0 for b, m in np.argwhere(~replaced & ~info["straight"])[:5])
+
+
+def test_deeplsc_safe_trains_and_scores_alike_in_process_and_in_worker_processes(tmp_path):
+    """A learner through the layer is deterministic for a given seed and --jobs (each worker one torch thread):
+    the small-smoke scenario's deeplsc-safe, in-process and in a pool of two, gives the same curves and records."""
+    tables = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"jobs{jobs}"
+        argv = ["--methods", "deeplsc-safe,random-safe", "--profile", "smoke", "--episodes", "2", "--seed", "0",
+                "--jobs", str(jobs), "--out", str(out), *[a for item in SMALL_SMOKE for a in ("--set", item)]]
+        assert compare.main(argv) == 0
+        tables[jobs] = [pd.read_parquet(out / f"{name}.parquet").drop(columns=varying, errors="ignore")
+                        for name, varying in (("curves", ["train_wall_s"]), ("episodes", ["wall_s", "decide_ms"]))]
+    for one, two in zip(tables[1], tables[2]):
+        pd.testing.assert_frame_equal(one, two)
+    episodes = tables[1][1]
+    assert (episodes["safety"]).all() and (episodes["n_collisions"] == 0).all()
