@@ -84,6 +84,29 @@ def safe_headings(u: np.ndarray, u_end: np.ndarray, proposal: np.ndarray, rule_s
     return SafeMove(headings, straight, changed, safe)
 
 
+def _candidate_losses(u, u_end, headings, straight, m: int, cand_heading, cand_straight, left: int,
+                      scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """``separations_lost`` of the b × C joint moves in which UAV m takes candidate c and the others their
+    ``headings``/``straight``: → now, total (b, C).
+
+    The others' moves and straight completions do not depend on UAV m's candidate, so they are flown once, and
+    only UAV m's C completions are: the same per-UAV arithmetic, so the counts are those of flying all M UAVs
+    for every candidate (M times the work), pair by pair.
+    """
+    s = scenario
+    limit = s.d_min**2
+    rest = [k for k in range(u.shape[-2]) if k != m]
+    nxt, _ = move_uavs(u[:, rest], u_end[:, rest], headings[:, rest], straight[:, rest], s.uav_speed)
+    others = straight_flight_path(nxt, u_end[:, rest], left, s.uav_speed)  # (b, K+1, M−1, 2)
+    apart = uav_pair_violations(others, s.d_min)  # (b, K+1): the pairs without UAV m
+    # UAV m's candidates stand in the axis of the UAVs: (b, C, 2) next positions, (b, K+1, C, 2) completions.
+    mine, _ = move_uavs(u[:, None, m], u_end[:, None, m], cand_heading, cand_straight, s.uav_speed)
+    mine = straight_flight_path(mine, np.broadcast_to(u_end[:, None, m], mine.shape), left, s.uav_speed)
+    gap = mine[..., None, :] - others[:, :, None]  # (b, K+1, C, M−1, 2)
+    lost = apart[..., None] + np.sum(np.sum(gap**2, axis=-1) < limit, axis=-1)  # (b, K+1, C)
+    return lost[:, 0], np.sum(lost, axis=1)
+
+
 def _choose_one_by_one(u, u_end, proposal, forced, left: int, scenario: Scenario):
     """Step 2 and 3 of the module docstring for b episodes: → headings, straight, changed (b, M), safe (b,)."""
     s = scenario
@@ -99,11 +122,7 @@ def _choose_one_by_one(u, u_end, proposal, forced, left: int, scenario: Scenario
         cand_heading = np.concatenate([proposal[:, m : m + 1] + offsets, home[:, m : m + 1]], axis=-1)
         cand_straight = np.zeros(cand_heading.shape, dtype=bool)
         cand_straight[:, -1] = True
-        trial_h = np.repeat(headings[:, None], cand_heading.shape[1], axis=1)  # (b, C, M)
-        trial_s = np.repeat(straight[:, None], cand_heading.shape[1], axis=1)
-        trial_h[..., m], trial_s[..., m] = cand_heading, cand_straight
-        nxt, _ = move_uavs(u[:, None], u_end[:, None], trial_h, trial_s, s.uav_speed)
-        now, total = separations_lost(nxt, u_end[:, None], left, s)
+        now, total = _candidate_losses(u, u_end, headings, straight, m, cand_heading, cand_straight, left, s)
         change = np.abs(wrap_angle(cand_heading - proposal[:, m : m + 1]))
         change = np.where(cand_straight, np.where(forced[:, m : m + 1], 0.0, change), change)
         allowed = ~forced[:, m : m + 1] | cand_straight  # a UAV the rule flies straight has one move
