@@ -5,9 +5,9 @@ Each trial trains the scheme, with the trial's options, on ``--episodes`` train 
 ``--seed``) and scores the noise-free policy on ``--val-episodes`` val episodes every quarter of its budget: the
 score is the mean feasible sum-rate over val episodes, the sum-rate counted only where every constraint holds
 (D_min, missions, sensing), so a policy that buys rate by a collision or by dropping sensing scores nothing for
-that episode. TPE samples; the median pruner stops
-trials whose intermediate score falls below the median of earlier trials at the same point. The study lives in an
-SQLite file, so the same command resumes it after a kill; ``--trials`` is the study's total.
+that episode. TPE samples; the median pruner stops trials whose intermediate score falls below the median of
+earlier trials at the same point. The study lives in an SQLite file, so the same command resumes it after a kill;
+``--trials`` is the study's total.
 """
 
 from __future__ import annotations

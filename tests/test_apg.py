@@ -99,7 +99,7 @@ def test_the_collision_term_pushes_apart_two_uavs_closer_than_d_min():
                                    uav_end=np.array([[[-60.0, 94.0], [-60.0, 106.0]]]),
                                    target=np.broadcast_to(far_target, episodes.target.shape).copy())
     config = SCHEMES["apg"]
-    n_beam = 2 * s.n_antennas * s.n_uavs + 2 * s.n_antennas**2
+    n_beam = s.action_dim - s.n_uavs  # the beam entries of the direct action layout, then the M headings
     y = torch.zeros(n_beam + 2, dtype=torch.float32)
     y[:n_beam] = 0.1
     y[n_beam:] = torch.tensor([0.45, -0.45])  # headings ±81°: the two turn towards each other

@@ -143,4 +143,4 @@ def test_deeplsc_safe_trains_and_scores_alike_in_process_and_in_worker_processes
     for one, two in zip(tables[1], tables[2]):
         pd.testing.assert_frame_equal(one, two)
     episodes = tables[1][1]
-    assert (episodes["safety"]).all() and (episodes["n_collisions"] == 0).all()
+    assert episodes["safety"].all() and (episodes["n_collisions"] == 0).all()

@@ -23,6 +23,11 @@ def names() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def classes() -> list[type[Method]]:
+    """Every registered method class, in the order of ``names()``: what a method is, without making one."""
+    return [_REGISTRY[name] for name in names()]
+
+
 def get(name: str) -> Method:
     """A fresh instance of the method registered as ``name``."""
     if name not in _REGISTRY:

@@ -15,7 +15,7 @@ import dataclasses
 from lscbench.agents.config import AgentConfig
 from lscbench.methods.base import CausalMethod
 from lscbench.methods.learning import LearningMethod
-from lscbench.methods.registry import get, names, register
+from lscbench.methods.registry import classes, register
 from lscbench.model.scenario import Scenario
 
 SUFFIX = "-safe"
@@ -39,8 +39,7 @@ def safe_variant(method: type[CausalMethod]) -> type[CausalMethod]:
 
 def guarded_methods() -> list[type[CausalMethod]]:
     """The registered causal methods that choose headings and are not already guarded."""
-    classes = [type(get(name)) for name in names()]
-    return [cls for cls in classes if issubclass(cls, CausalMethod) and cls.chooses_headings and not cls.safety]
+    return [cls for cls in classes() if issubclass(cls, CausalMethod) and cls.chooses_headings and not cls.safety]
 
 
 for _method in guarded_methods():
