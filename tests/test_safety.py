@@ -58,6 +58,21 @@ def test_from_a_safe_state_every_episode_ends_without_uav_collisions_and_with_it
     np.testing.assert_allclose(guarded.positions[:, -1], episodes.uav_end, atol=1e-6)
 
 
+def test_from_unsafe_starts_it_steers_the_uavs_back_to_safe_states_while_they_can_turn():
+    # On the base scenario most straight flights from the start lose D_min, so no move is safe at first and the
+    # layer's fallback decides whether the UAVs get apart before the straight-flight rule takes them over. Breaking
+    # ties by the count of lost separations left 5 of these 86 episodes colliding; the intrusion leaves none.
+    s = Scenario.preset("default")
+    episodes = make_episodes(s, 128, seed=2, split="val")
+    unsafe = ~straight_home_keeps_apart(episodes.uav_start, episodes.uav_end, s.n_slots, s)
+    assert unsafe.sum() > len(episodes) / 2
+    draws = np.random.default_rng(0).uniform(-np.pi, np.pi, (s.n_slots, len(episodes), s.n_uavs))
+    guarded = play(s, episodes, lambda t: draws[t], safety=True)
+    closest = np.min([pair_distances(guarded.positions[:, t]).min(-1) for t in range(s.n_slots + 1)], axis=0)
+    assert np.mean(closest[unsafe] < s.d_min) <= 0.02
+    np.testing.assert_allclose(guarded.positions[:, -1], episodes.uav_end, atol=1e-6)
+
+
 def test_it_keeps_every_proposal_that_leads_to_a_safe_state_and_moves_only_to_safe_ones():
     s = crowded()
     rng = np.random.default_rng(1)
