@@ -88,30 +88,36 @@ def safe_headings(u: np.ndarray, u_end: np.ndarray, proposal: np.ndarray, rule_s
     return SafeMove(headings, straight, changed, safe)
 
 
-def _candidate_losses(u, u_end, headings, straight, m: int, cand_heading, cand_straight, left: int,
-                      scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """For the b × C joint moves in which UAV m takes candidate c and the others their ``headings``/``straight``:
-    → now (b, C), the pairs closer than D_min at the next slot (``separations_lost``'s first count), and
-    intrusion (b, C) m, D_min − d summed over UAV m's pairs closer than D_min in every slot of the straight
-    completion (the other pairs add the same to every candidate, so they are left out).
+def _candidate_completions(u, u_end, proposal, left: int, scenario: Scenario):
+    """Every UAV's candidate moves and their straight completions: u, u_end (b, M, 2) m, proposal (b, M) rad →
+    headings (b, M, C) rad, straight (b, M, C) bool and positions (b, M, K+1, C, 2) m at slots t+1 … T, for the
+    C = 17 candidates: the spaced headings (the proposal first), then the straight move (the last).
 
-    The others' moves and straight completions do not depend on UAV m's candidate, so they are flown once, and
-    only UAV m's C completions are: the same per-UAV arithmetic as flying all M UAVs for every candidate (M times
-    the work), pair by pair.
+    A UAV's candidates do not depend on the other UAVs' choices, so all are flown in one batch: per slot two
+    straight flights of the whole batch, where flying the others again for every UAV took 2M + 2 of them.
+    Elementwise arithmetic, so each completion is the one flying that UAV alone gives, to the bit.
     """
     s = scenario
-    limit = s.d_min**2
-    rest = [k for k in range(u.shape[-2]) if k != m]
-    nxt, _ = move_uavs(u[:, rest], u_end[:, rest], headings[:, rest], straight[:, rest], s.uav_speed)
-    others = straight_flight_path(nxt, u_end[:, rest], left, s.uav_speed)  # (b, K+1, M−1, 2)
-    apart = uav_pair_violations(others, s.d_min)  # (b, K+1): the pairs without UAV m
-    # UAV m's candidates stand in the axis of the UAVs: (b, C, 2) next positions, (b, K+1, C, 2) completions.
-    mine, _ = move_uavs(u[:, None, m], u_end[:, None, m], cand_heading, cand_straight, s.uav_speed)
-    mine = straight_flight_path(mine, np.broadcast_to(u_end[:, None, m], mine.shape), left, s.uav_speed)
-    gap = mine[..., None, :] - others[:, :, None]  # (b, K+1, C, M−1, 2)
-    squared = np.sum(gap[:, 0] ** 2, axis=-1)  # (b, C, M−1) at the next slot
-    now = apart[:, :1] + np.sum(squared < limit, axis=-1)
-    intrusion = s.d_min - np.sqrt(np.minimum(np.sum(gap**2, axis=-1), limit))  # (b, K+1, C, M−1), 0 where apart
+    offsets = 2 * np.pi * np.arange(SPACED_HEADINGS) / SPACED_HEADINGS
+    home = straight_heading(u, u_end)  # (b, M)
+    headings = np.concatenate([proposal[..., None] + offsets, home[..., None]], axis=-1)
+    straight = np.zeros(headings.shape, dtype=bool)
+    straight[..., -1] = True
+    nxt, _ = move_uavs(u[:, :, None], u_end[:, :, None], headings, straight, s.uav_speed)  # (b, M, C, 2)
+    completions = straight_flight_path(nxt, np.broadcast_to(u_end[:, :, None], nxt.shape), left, s.uav_speed)
+    return headings, straight, completions
+
+
+def _candidate_losses(mine, others, d_min: float) -> tuple[np.ndarray, np.ndarray]:
+    """One UAV's C candidate completions mine (b, K+1, C, 2) against the others' chosen ones (b, K+1, M−1, 2),
+    positions at slots t+1 … T: → now (b, C), the pairs closer than D_min at the next slot, all pairs counted,
+    and intrusion (b, C) m, D_min − d summed over this UAV's pairs closer than D_min in every slot (the other
+    pairs add the same to every candidate, so they are left out)."""
+    limit = d_min**2
+    apart = uav_pair_violations(others[:, 0], d_min)  # (b,): the pairs without this UAV, at the next slot
+    squared = np.sum((mine[..., None, :] - others[:, :, None]) ** 2, axis=-1)  # (b, K+1, C, M−1)
+    now = apart[:, None] + np.sum(squared[:, 0] < limit, axis=-1)
+    intrusion = d_min - np.sqrt(np.minimum(squared, limit))  # 0 where apart
     return now, np.sum(intrusion, axis=(1, 3))
 
 
@@ -119,27 +125,27 @@ def _choose_one_by_one(u, u_end, proposal, forced, left: int, scenario: Scenario
     """Step 2 and 3 of the module docstring for b episodes: → headings, straight, changed (b, M), safe (b,)."""
     s = scenario
     b, m_count = proposal.shape
-    offsets = 2 * np.pi * np.arange(SPACED_HEADINGS) / SPACED_HEADINGS
-    home = straight_heading(u, u_end)  # (b, M)
+    cand_heading, cand_straight, completions = _candidate_completions(u, u_end, proposal, left, s)
+    completions = np.moveaxis(completions, 1, -2)  # (b, K+1, C, M, 2)
+    home = cand_heading[..., -1]
     headings, straight = proposal.copy(), np.ones_like(forced)  # the UAVs not yet decided fly straight
+    chosen = completions[:, :, -1].copy()  # (b, K+1, M, 2): every UAV's straight completion
     changed = np.zeros(forced.shape, dtype=bool)
+    pick = np.arange(b)
     for m in range(m_count):
         if forced[:, m].all():  # the rule flies this UAV straight in every episode: one move, nothing to choose
             continue
-        # Candidates (b, C): the spaced headings (the proposal first), then the straight move.
-        cand_heading = np.concatenate([proposal[:, m : m + 1] + offsets, home[:, m : m + 1]], axis=-1)
-        cand_straight = np.zeros(cand_heading.shape, dtype=bool)
-        cand_straight[:, -1] = True
-        now, intrusion = _candidate_losses(u, u_end, headings, straight, m, cand_heading, cand_straight, left, s)
-        change = np.abs(wrap_angle(cand_heading - proposal[:, m : m + 1]))
-        change = np.where(cand_straight, np.where(forced[:, m : m + 1], 0.0, change), change)
-        allowed = ~forced[:, m : m + 1] | cand_straight  # a UAV the rule flies straight has one move
+        rest = [k for k in range(m_count) if k != m]
+        now, intrusion = _candidate_losses(completions[..., m, :], chosen[:, :, rest], s.d_min)
+        change = np.abs(wrap_angle(cand_heading[:, m] - proposal[:, m : m + 1]))
+        change = np.where(cand_straight[:, m], np.where(forced[:, m : m + 1], 0.0, change), change)
+        allowed = ~forced[:, m : m + 1] | cand_straight[:, m]  # a UAV the rule flies straight has one move
         # Lexicographic: fewest pairs lost at the next slot, then the least intrusion, then the least turn.
         now = np.where(allowed, now, np.iinfo(now.dtype).max)
         best = np.lexsort((change, intrusion, now), axis=-1)[:, 0]
-        pick = np.arange(b)
-        headings[:, m] = cand_heading[pick, best]
-        straight[:, m] = cand_straight[pick, best]
+        headings[:, m] = cand_heading[pick, m, best]
+        straight[:, m] = cand_straight[pick, m, best]
+        chosen[:, :, m] = completions[pick, :, best, m]
         changed[:, m] = (best != 0) & ~forced[:, m]  # candidate 0 is the proposal itself
-    nxt, _ = move_uavs(u, u_end, headings, straight, s.uav_speed)
-    return np.where(straight, home, headings), straight, changed, separations_lost(nxt, u_end, left, s)[1] == 0
+    safe = np.sum(uav_pair_violations(chosen, s.d_min), axis=-1) == 0
+    return np.where(straight, home, headings), straight, changed, safe
