@@ -23,6 +23,11 @@ Each slot, given the proposed headings, the layer
    `default` replayed through the layer along the learners' flights, the count left 13 of 224 episodes colliding
    and the intrusion 2.
 
+The completions fly straight home at once, so the layer cannot make a UAV wait: where a UAV's destination lies
+on the path of another that the rule already flies straight, every completion parks the first at home before the
+second passes, and no choice of one move separates them (a family of completions that loiter before flying home
+would).
+
 It reads only the UAVs' current positions and destinations, which every causal method sees; the target's future
 is unknown, so it keeps the UAVs apart from each other only, as methods.md §9 asks. Missions stay reachable: a
 UAV that the rule leaves free is at most T − t − 2 slots from home, and one move adds at most one slot.
