@@ -149,9 +149,11 @@ def plan_study(args: argparse.Namespace) -> Plan:
                 args.seed, f"sqlite:///{args.study}", study_name)
 
 
-def open_study(plan: Plan):
+def open_study(plan: Plan, worker: int = 0):
     """The study in ``plan.storage``, created on first use; trials of a killed worker fail after its heartbeat
-    stops and are retried once."""
+    stops and are retried once. The sampler's seed is ``plan.seed`` for the first worker of a new study, and is
+    drawn from (seed, trials already in the study, worker) otherwise: with ``plan.seed`` alone, a resumed study
+    or a second worker would sample the first worker's trials again."""
     import warnings
 
     import optuna
@@ -165,6 +167,9 @@ def open_study(plan: Plan):
         study_name=plan.study_name, storage=storage, direction="maximize", load_if_exists=True,
         sampler=optuna.samplers.TPESampler(seed=plan.seed, n_startup_trials=8),
         pruner=optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=1))
+    if study.trials or worker:
+        key = np.random.SeedSequence((plan.seed, len(study.trials), worker)).generate_state(1)[0]
+        study.sampler = optuna.samplers.TPESampler(seed=int(key), n_startup_trials=8)
     if "commit" not in study.user_attrs:  # the code its trials run, for the provenance of --write
         study.set_user_attr("commit", git_commit() or "unknown")
     return study
@@ -207,12 +212,13 @@ def objective(plan: Plan):
     return run
 
 
-def work(plan: Plan, deadline: float | None) -> None:
-    """One worker: run trials until the study holds ``plan.trials`` finished ones or the deadline passes."""
+def work(plan: Plan, deadline: float | None, worker: int = 0) -> None:
+    """One worker (numbered from 0): run trials until the study holds ``plan.trials`` finished ones or the
+    deadline passes."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = open_study(plan)
+    study = open_study(plan, worker)
     stop = optuna.study.MaxTrialsCallback(
         plan.trials, states=(optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED))
     timeout = None if deadline is None else max(deadline - time.time(), 0.0)
@@ -262,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
         work(plan, deadline)
     else:
         context = multiprocessing.get_context("spawn")
-        workers = [context.Process(target=work, args=(plan, deadline)) for _ in range(plan.jobs)]
+        workers = [context.Process(target=work, args=(plan, deadline, k)) for k in range(plan.jobs)]
         for w in workers:
             w.start()
         for w in workers:

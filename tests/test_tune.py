@@ -61,7 +61,9 @@ def test_a_study_resumes_scores_on_val_only_and_writes_its_best(tmp_path, monkey
     assert provenance["val_score"] == best.value and provenance["episodes_per_trial"] == 4
     assert provenance["scenario_hash"] == plan.scenario.content_hash() and provenance["seed"] == 0
     assert tune.main(argv[:1] + ["3"] + argv[2:]) == 0  # a larger --trials adds trials to the same study
-    assert len(optuna.load_study(study_name=plan.study_name, storage=plan.storage).trials) == 3
+    trials = optuna.load_study(study_name=plan.study_name, storage=plan.storage).trials
+    assert len(trials) == 3
+    assert trials[2].params not in (trials[0].params, trials[1].params)  # resumed, it samples anew
 
 
 def test_a_trial_scores_the_feasible_sum_rate_so_a_collision_earns_nothing():
