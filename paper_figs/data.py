@@ -24,7 +24,7 @@ BEYOND = ("apg", "apg-hybrid", "deeplsc-tuned")
 """The learners of methods.md §9 that the whole grid runs."""
 SB3 = tuple(f"sb3-{a}{s}" for a in ("td3", "sac", "ppo", "recurrentppo") for s in ("", "-shaped"))
 """The SB3 reference learners, run on the base scenario only."""
-SAFE = ("random-safe", "deeplsc-safe", "deeplsc-tuned-safe", "apg-safe")
+SAFE = ("random-safe", "deeplsc-safe", "deeplsc-tuned-safe", "apg-safe", "apg-hybrid-safe")
 """Causal methods played through the safety layer (methods.md §9), run on the base scenario only."""
 DIRECT = "sca-direct"
 """The causal reference: optimised beams on the direct flights (methods.md §3)."""
