@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from lscbench.agents.config import SCHEMES, AgentConfig
-from lscbench.agents.tuned import tuned_path, write_tuned
+from lscbench.agents.tuned import transferred_scenarios, tuned_path, write_tuned
 from lscbench.compare import OneLineParser
 from lscbench.episodes import make_episodes
 from lscbench.harness.results import git_commit
@@ -296,7 +296,11 @@ def main(argv: list[str] | None = None) -> int:
             "trials_wall_s": round(wall, 1),
             "commit": study.user_attrs["commit"], "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         }
-        path = write_tuned(tuned_path(plan.scenario_name), config, provenance)
+        path = tuned_path(plan.scenario_name)
+        reused = transferred_scenarios(path)  # the grid's points keep reusing the file's configuration
+        if reused:
+            provenance["transfer_to"] = reused
+        path = write_tuned(path, config, provenance)
         print(f"wrote {path}")
     return 0
 

@@ -60,6 +60,14 @@ def test_a_study_resumes_scores_on_val_only_and_writes_its_best(tmp_path, monkey
     assert config == tune.suggest_config(optuna.trial.FixedTrial(best.params), SCHEMES["deeplsc"])
     assert provenance["val_score"] == best.value and provenance["episodes_per_trial"] == 4
     assert provenance["scenario_hash"] == plan.scenario.content_hash() and provenance["seed"] == 0
+    # A rewrite keeps the scenarios the file is reused on (the grid's), which no study sets.
+    elsewhere = plan.scenario.replace(n_slots=plan.scenario.n_slots + 1)
+    written = tmp_path / "tuned" / f"{plan.scenario_name}.toml"
+    written.write_text(written.read_text().replace("[provenance]\n",
+                                                   f"[provenance]\ntransfer_to = [\"{elsewhere.content_hash()}\"]\n"))
+    assert tune.main(argv + ["--write"]) == 0
+    assert load_tuned(elsewhere, tmp_path / "tuned") == (config, dict(load_tuned(plan.scenario, tmp_path / "tuned")[1],
+                                                                      transferred_to=elsewhere.content_hash()))
     assert tune.main(argv[:1] + ["3"] + argv[2:]) == 0  # a larger --trials adds trials to the same study
     trials = optuna.load_study(study_name=plan.study_name, storage=plan.storage).trials
     assert len(trials) == 3

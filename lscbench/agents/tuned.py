@@ -43,6 +43,13 @@ def load_tuned(scenario: Scenario, directory: Path = TUNED_DIR) -> tuple[AgentCo
                       f"{directory}/<scenario>.toml with: {TUNE_HINT.format(scenario='<scenario> [--set ...]')}")
 
 
+def transferred_scenarios(path: Path) -> list[str]:
+    """The content hashes in the ``transfer_to`` of the tuned file at ``path``; none where there is no file."""
+    if not Path(path).exists():
+        return []
+    return list(tomllib.loads(Path(path).read_text()).get("provenance", {}).get("transfer_to", []))
+
+
 def write_tuned(path: Path, config: AgentConfig, provenance: dict[str, Any]) -> Path:
     """Write ``config`` and ``provenance`` as TOML, atomically."""
     import tomli_w  # the tune extra: only writing needs it
