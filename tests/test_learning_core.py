@@ -11,8 +11,8 @@ from torch import nn
 from lscbench import Scenario, make_episodes
 from lscbench.agents import Agent, AgentConfig, train_agent
 from lscbench.agents.augment import n_permutations
-from lscbench.agents.networks import applied_action
-from lscbench.agents.updates import DDPGNets, DDPGSettings, actor_update, ddpg_update, returns_to_go
+from lscbench.agents.networks import applied_action, soft_update
+from lscbench.agents.updates import DDPGNets, DDPGSettings, actor_update, critic_update, returns_to_go
 from lscbench.model.channel import uav_channels
 
 
@@ -38,8 +38,9 @@ def test_critic_fits_monte_carlo_returns():
         batch = agent.to_tensors(experience)
         nets = DDPGNets(agent.actor, agent.critic, agent.target_actor, agent.target_critic, agent.actor_optimiser,
                         agent.critic_optimiser)
-        for _ in range(2000):
-            ddpg_update(nets, batch, agent.n_beam, settings, episodic=True)
+        for _ in range(2000):  # ddpg_update's critic half: its actor step changes neither critic nor targets
+            critic_update(nets, batch, agent.n_beam, settings, episodic=True)
+            soft_update(nets.target_critic, nets.critic, settings.chi_critic)
         with torch.no_grad():
             q = agent.critic.value_each_slot(batch.states[:, : s.n_slots], batch.actions)[0].numpy()
         returns = np.cumsum(scale * experience.rewards[0][::-1])[::-1]  # by hand, not by returns_to_go
@@ -92,7 +93,9 @@ def share_of_capacity(agent: Agent, s: Scenario) -> tuple[float, float]:
 
     The percentile, not the worst slot, keeps a bandit solved on average only from passing: the worst slot is a
     tail that moves with the CPU's floating-point path (DDPG's, at seeds 0, 1, 2: 0.73, 0.78, 0.83 on an AMD EPYC
-    with AVX2, whose 5th percentiles were 0.94, 0.94, 0.95)."""
+    with AVX2, whose 5th percentiles were 0.94, 0.94, 0.95, with 1200 episodes of 4 updates; with the 1000 of 3
+    that the test trains, seeds 0 and 1 give means 0.961 and 0.958 and 5th percentiles 0.942 and 0.942 on an Intel
+    Xeon)."""
     episodes = make_episodes(s, 64, seed=0, split="eval")
     env = agent.make_env(episodes)
     obs, hidden = env.reset(), None
@@ -105,7 +108,7 @@ def share_of_capacity(agent: Agent, s: Scenario) -> tuple[float, float]:
 
 
 BANDIT_DDPG = AgentConfig(augment=False, delta2=0.0, gamma=0.0, critic_history="none", hidden=64, lr_actor=1e-3,
-                          lr_critic=3e-3, noise_var_init=0.1, noise_decay_rate=0.995, updates_per_episode=4,
+                          lr_critic=3e-3, noise_var_init=0.1, noise_decay_rate=0.995, updates_per_episode=3,
                           chi_actor=0.05, chi_critic=0.05, reward_scale=0.1)
 
 
@@ -113,7 +116,7 @@ def test_ddpg_solves_the_beamforming_bandit():
     s = bandit_scenario()
     untrained = Agent(s, BANDIT_DDPG, 0)
     assert share_of_capacity(untrained, s)[0] < 0.75  # the bar is not met by chance
-    agent, _ = train_agent(s, BANDIT_DDPG, make_episodes(s, 1200, seed=0, split="train"), 0)
+    agent, _ = train_agent(s, BANDIT_DDPG, make_episodes(s, 1000, seed=0, split="train"), 0)
     mean, low = share_of_capacity(agent, s)
     assert mean >= 0.95 and low >= 0.9
 

@@ -93,9 +93,9 @@ def actor_update(actor: Actor, critic: Critic, optimiser: torch.optim.Optimizer,
     return loss
 
 
-def ddpg_update(nets: DDPGNets, batch: TensorBatch, n_beam: int, settings: DDPGSettings,
-                episodic: bool) -> dict[str, float]:
-    """One update: critic on eq. 22, actor on eq. 23 through the updated critic, then soft target updates."""
+def critic_update(nets: DDPGNets, batch: TensorBatch, n_beam: int, settings: DDPGSettings,
+                  episodic: bool) -> torch.Tensor:
+    """One Adam step of the critic on eq. 22, towards the targets of the target networks; returns its loss."""
     length = batch.actions.shape[1]
     states = batch.states[:, :length]
     z = td_targets(nets, batch, n_beam, settings, episodic)
@@ -107,7 +107,13 @@ def ddpg_update(nets: DDPGNets, batch: TensorBatch, n_beam: int, settings: DDPGS
     nets.critic_optimiser.zero_grad(set_to_none=True)
     critic_loss.backward()
     nets.critic_optimiser.step()
+    return critic_loss
 
+
+def ddpg_update(nets: DDPGNets, batch: TensorBatch, n_beam: int, settings: DDPGSettings,
+                episodic: bool) -> dict[str, float]:
+    """One update: critic on eq. 22, actor on eq. 23 through the updated critic, then soft target updates."""
+    critic_loss = critic_update(nets, batch, n_beam, settings, episodic)
     actor_loss = actor_update(nets.actor, nets.critic, nets.actor_optimiser, batch, n_beam, settings.critic_history)
     soft_update(nets.target_actor, nets.actor, settings.chi_actor)
     soft_update(nets.target_critic, nets.critic, settings.chi_critic)
