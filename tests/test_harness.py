@@ -202,18 +202,18 @@ def test_ray_executor_gives_the_local_episodes(tmp_path, small_smoke):
     assert compare.main(args) == 0  # starts and stops its own Ray
     assert not ray.is_initialized()
     assert_same_rows(episodes_of(out), local["episodes"])
-    redone = next((out / "units").glob("deeplsc-*"))
+    assert_same_rows(pd.read_parquet(out / "curves.parquet").drop(columns="train_wall_s"),
+                     local["curves"])  # deeplsc trained in a Ray worker as in-process, less the wall-clock seconds
+    redone = next((out / "units").glob("zf-direct-*"))  # the cheapest unit: training under Ray is checked above
     shutil.rmtree(redone)
     ray.init(num_cpus=2, include_dashboard=False, logging_level="warning")
     try:
         assert compare.main([*args, "--resume"]) == 0
     finally:
         ray.shutdown()
-    # random, zf-direct and sca's episode block were kept; deeplsc ran again.
+    # random, deeplsc and sca's episode block were kept; zf-direct ran again.
     assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 3 and redone.is_dir()
     assert_same_rows(episodes_of(out), local["episodes"])
-    assert_same_rows(pd.read_parquet(out / "curves.parquet").drop(columns="train_wall_s"),
-                     local["curves"])  # less the wall-clock seconds
 
 
 # ---- regression checks ----------------------------------------------------------------------------------
