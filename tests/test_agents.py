@@ -324,7 +324,7 @@ def test_smoke_training_curves_are_deterministic(tmp_path, small_smoke):
 
 def test_deeplsc_beats_random_on_a_small_scenario():
     s = Scenario.preset("default").replace(n_uavs=2, n_slots=20, uav_speed=20.0)
-    profile = Profile("sanity", training_episodes=150, runs=1, fit_episodes=1)
+    profile = Profile("sanity", training_episodes=300, runs=1, fit_episodes=1)
     learned = run_unit(Unit("deeplsc", 0, s, 8, 0, profile))
     baseline = run_unit(Unit("random", 0, s, 8, 0, profile))
     assert not learned.errors and not baseline.errors

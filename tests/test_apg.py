@@ -136,14 +136,14 @@ def test_gradients_reach_every_actor_parameter_and_none_is_nan():
 
 def test_apg_beats_random_fivefold_on_a_small_scenario():
     s = small_scenario()
-    profile = Profile("sanity", training_episodes=90, runs=1, fit_episodes=1)  # 120 steps: 34x random here
+    profile = Profile("sanity", training_episodes=45, runs=1, fit_episodes=1)  # 60 steps: 30x random here
     learned = run_unit(Unit("apg", 0, s, 8, 0, profile))
     baseline = run_unit(Unit("random", 0, s, 8, 0, profile))
     assert not learned.errors and not baseline.errors
     learned_rate = np.mean([r["sum_rate"] for r in learned.episodes])
     assert learned_rate >= 5 * np.mean([r["sum_rate"] for r in baseline.episodes])
     assert all(r["mission_ok"] for r in learned.episodes)
-    assert len(learned.curves) == SCHEMES["apg"].for_train_episodes(90).gradient_steps == 120
+    assert len(learned.curves) == SCHEMES["apg"].for_train_episodes(45).gradient_steps == 60
     first, last = (np.mean([c["sum_rate"] for c in part]) for part in (learned.curves[:20], learned.curves[-20:]))
     assert last > first
 
