@@ -5,6 +5,7 @@ the wrapped env gave them in training."""
 
 import importlib
 import importlib.util
+import tempfile
 
 import numpy as np
 import pytest
@@ -49,11 +50,15 @@ def budget(method: str, s: Scenario) -> Profile:
 
 
 @pytest.mark.parametrize("method", ["sb3-td3", "sb3-ppo-shaped", "sb3-recurrentppo"])
-def test_trains_on_the_train_episodes_in_order_for_exactly_the_budget(method, tmp_path):
+def test_trains_on_the_train_episodes_in_order_for_exactly_the_budget(method, tmp_path, monkeypatch):
     s = small()
     profile = budget(method, s)
     units = [Unit(method, 0, s, 2, 0, profile, agents_dir=str(tmp_path)), Unit(method, 0, s, 2, 0, profile)]
+    scratch = tmp_path / "tempdir"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     results = [run_unit(unit) for unit in units]
+    assert not list(scratch.glob("SB3-*"))  # SB3's default logger would leave a folder per training run
     for result in results:
         assert not result.errors and [r["status"] for r in result.episodes] == ["ok", "ok"]
     n = profile.training_episodes
