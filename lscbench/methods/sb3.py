@@ -117,8 +117,6 @@ class SB3Method(CausalMethod):
             kwargs["n_steps"] = rollout_slots(context.training_episodes, scenario.n_slots, kwargs["n_steps"])
             # the largest mini-batch up to the configured one that divides the rollout (no truncated batch)
             kwargs["batch_size"] = largest_divisor(kwargs["n_steps"], kwargs["batch_size"])
-        from stable_baselines3.common.logger import Logger
-
         if self.learner.action_noise is not None:
             from stable_baselines3.common.noise import NormalActionNoise
 
@@ -126,6 +124,8 @@ class SB3Method(CausalMethod):
             kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), np.full(dim, self.learner.action_noise))
         self.model = algorithm(self.learner.policy, env, seed=context.seed, device=context.device, verbose=0,
                                **kwargs)
+        from stable_baselines3.common.logger import Logger
+
         # SB3's default logger makes an empty tempdir/SB3-<time> folder per learn(); this one writes nowhere.
         self.model.set_logger(Logger(folder=None, output_formats=[]))
         self.model.learn(total_timesteps=context.training_episodes * scenario.n_slots)
