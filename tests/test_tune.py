@@ -2,6 +2,7 @@
 scored on the val split only, the written file and its provenance, and the refusal without a tuned file."""
 
 import dataclasses
+import json
 import tomllib
 from pathlib import Path
 
@@ -11,7 +12,8 @@ import pytest
 import lscbench
 from lscbench import Scenario, compare, methods, tune
 from lscbench.agents import SCHEMES
-from lscbench.agents.tuned import load_tuned
+from lscbench.agents import tuned as tuned_files
+from lscbench.agents.tuned import load_tuned, write_tuned
 from lscbench.encoding import span_action_dim, state_dim
 from lscbench.methods.base import FitContext
 from lscbench.model.scenario import ConfigError
@@ -96,6 +98,33 @@ def test_deeplsc_tuned_without_a_file_is_refused_before_any_work(tmp_path, capsy
     assert not out.exists()
     with pytest.raises(ConfigError, match="^deeplsc-tuned: no tuned configuration"):
         load_tuned(Scenario.preset("default").replace(n_uavs=6))
+
+
+def test_a_retuned_file_makes_a_new_unit_so_resume_trains_deeplsc_tuned_again(tmp_path, monkeypatch):
+    """A unit's key holds the tuned configuration it trained with (``Method.settings``): ``--resume`` keeps a
+    ``deeplsc-tuned`` unit while its tuned file is unchanged and trains it again once the file is rewritten, and
+    keeps the units of the methods that read no such file."""
+    directory = tmp_path / "tuned"
+    monkeypatch.setattr(tuned_files, "TUNED_DIR", directory)
+    scenario = Scenario.preset("default").with_overrides(SMALL[1::2])
+    config = dataclasses.replace(SCHEMES["deeplsc"], hidden=16)
+    write_tuned(directory / "small.toml", config, {"scenario_hash": scenario.content_hash()})
+    out = tmp_path / "r"
+    args = ["--methods", "random,deeplsc-tuned", "--profile", "smoke", "--episodes", "1", "--jobs", "1",
+            "--out", str(out), *SMALL]
+    assert compare.main(args) == 0
+    assert compare.main([*args, "--resume"]) == 0
+    assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 2
+    write_tuned(directory / "small.toml", dataclasses.replace(config, lr_actor=2 * config.lr_actor),
+                {"scenario_hash": scenario.content_hash()})
+    assert compare.main([*args, "--resume"]) == 0
+    resumed = json.loads((out / "meta.json").read_text())["resumed_units"]
+    assert [key.split("-run")[0] for key in resumed] == ["random"]
+    trained = sorted((out / "units").glob("deeplsc-tuned-*"))
+    assert len(trained) == 2  # the first unit is left beside the new one, under its own key
+    rates = {json.loads((unit / "unit.json").read_text())["unit"]["settings"]["tuned_agent"]["lr_actor"]
+             for unit in trained}
+    assert rates == {config.lr_actor, 2 * config.lr_actor}
 
 
 @pytest.mark.parametrize("override", ["n_uavs=2", "n_uavs=3", "n_uavs=5", "n_slots=50", "n_slots=60", "n_slots=70"])

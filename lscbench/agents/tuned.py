@@ -28,17 +28,26 @@ def tuned_path(name: str) -> Path:
     return TUNED_DIR / f"{name}.toml"
 
 
-def load_tuned(scenario: Scenario, directory: Path = TUNED_DIR) -> tuple[AgentConfig, dict[str, Any]]:
+def load_tuned(scenario: Scenario, directory: Path | None = None) -> tuple[AgentConfig, dict[str, Any]]:
     """The tuned ``AgentConfig`` of ``scenario`` and its provenance; a one-line ``ConfigError`` naming the file to
     create and the command that creates it when none is committed."""
+    table, provenance = tuned_table(scenario, directory)
+    return AgentConfig.from_dict(table), provenance
+
+
+def tuned_table(scenario: Scenario, directory: Path | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The ``agent`` table of ``scenario``'s tuned file as written, and its provenance (``load_tuned``'s error
+    where there is none). The table, not the ``AgentConfig`` it makes, identifies the tuning: a field that the
+    code adds later, with its default, does not make a committed unit look retuned."""
+    directory = TUNED_DIR if directory is None else directory  # looked up here, so that a test may move it
     wanted = scenario.content_hash()
     for path in sorted(Path(directory).glob("*.toml")):
         data = tomllib.loads(path.read_text())
         provenance = data.get("provenance", {})
         if provenance.get("scenario_hash") == wanted:
-            return AgentConfig.from_dict(data["agent"]), provenance
+            return data["agent"], provenance
         if wanted in provenance.get("transfer_to", []):
-            return AgentConfig.from_dict(data["agent"]), dict(provenance, transferred_to=wanted)
+            return data["agent"], dict(provenance, transferred_to=wanted)
     raise ConfigError(f"deeplsc-tuned: no tuned configuration for scenario {wanted} in {directory}; create "
                       f"{directory}/<scenario>.toml with: {TUNE_HINT.format(scenario='<scenario> [--set ...]')}")
 

@@ -64,6 +64,7 @@ class Unit:
 
     def identity(self) -> dict[str, Any]:
         """Everything that determines this unit's results (not where they go, nor the device)."""
+        settings = methods.get(self.method).settings(self.scenario)
         return {
             "scenario_hash": self.scenario.content_hash(),
             "method": self.method,
@@ -72,6 +73,7 @@ class Unit:
             "seed": self.seed,
             "profile": dataclasses.asdict(self.profile),
             **({} if self.block is None else {"block": list(self.block)}),
+            **({"settings": settings} if settings else {}),  # only where a method has any: other keys stay
         }
 
     @property

@@ -116,6 +116,12 @@ class Method:
         """Refuse, with a one-line ``ConfigError``, what this method cannot run (a missing optional extra, a
         missing tuned file): the harness asks before any work starts."""
 
+    def settings(self, scenario: Scenario) -> dict:
+        """What else than the code and the unit's scenario, profile, seed and run decides this method's results on
+        ``scenario``: values read from a committed file (a tuned configuration). Part of a unit's identity, so
+        that ``--resume`` never keeps a unit made under other settings; none by default."""
+        return {}
+
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         """Prepare on the train split; returns one training record per training episode (none by default)."""
         return []

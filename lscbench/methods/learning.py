@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lscbench.agents.config import SCHEMES, AgentConfig
-from lscbench.agents.tuned import load_tuned
+from lscbench.agents.tuned import load_tuned, tuned_table
 from lscbench.episodes import make_episodes
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
 from lscbench.methods.model_based import EngineBeams, fit_lambda, fit_train_lambda, per_slot_target
@@ -208,6 +208,9 @@ class TunedDeepLSC(LearningMethod):
 
     def check(self, scenario: Scenario) -> None:
         load_tuned(scenario)
+
+    def settings(self, scenario: Scenario) -> dict:
+        return {"tuned_agent": tuned_table(scenario)[0]}  # a retuned file trains another agent
 
     def agent_config(self, scenario: Scenario) -> AgentConfig:
         config, self.provenance = load_tuned(scenario)
