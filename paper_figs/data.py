@@ -113,11 +113,14 @@ def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Res
 
     A unit's rows get the columns of its scenario, found by hash in ``scenarios`` or in the folder's meta.json;
     a unit of another scenario is left out. A unit stored in two folders counts once. A folder without finished
-    units is an error naming it.
+    units is an error naming it, and so are two units that play the same eval episodes of one (scenario, method,
+    run), as a stale unit beside the one that replaced it under another key (a retuned ``deeplsc-tuned``): which
+    to keep is not for the reader to guess.
     """
     frames: dict[str, list[pd.DataFrame]] = {name: [] for name in TABLES}
     train_s: dict[tuple[str, str], float] = {}
     profiles, seen = set(), set()
+    played: dict[tuple[str, str, int], list[tuple[range, Path]]] = {}
     for directory in map(Path, directories):
         records = sorted((directory / UNITS).glob("*/unit.json"))
         if not records:
@@ -131,6 +134,7 @@ def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Res
             if scenario_hash not in known or path.parent.name in seen:
                 continue
             seen.add(path.parent.name)
+            _claim(played, record["unit"], path.parent)
             profiles.add(record["unit"]["profile"]["name"])
             train_s[(scenario_hash, method)] = train_s.get((scenario_hash, method), 0.0) + record["train_s"]
             columns = dict(known[scenario_hash].columns(), scenario_hash=scenario_hash)
@@ -140,6 +144,18 @@ def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Res
     tables = {name: pd.concat(parts, ignore_index=True).drop_duplicates(KEYS[name], ignore_index=True)
               if parts else pd.DataFrame(columns=KEYS[name]) for name, parts in frames.items()}
     return Results(**tables, train_s=train_s, profiles=profiles)
+
+
+def _claim(played: dict[tuple[str, str, int], list[tuple[range, Path]]], unit: dict, folder: Path) -> None:
+    """Record that the unit of ``unit.json``'s identity ``unit``, stored in ``folder``, plays its eval episodes;
+    a ``ConfigError`` naming both folders where another unit already plays one of them."""
+    episodes = range(*unit.get("block", (0, unit["n_episodes"])))
+    owner = (unit["scenario_hash"], unit["method"], unit["run"])
+    for other, where in played.setdefault(owner, []):
+        if range(max(episodes.start, other.start), min(episodes.stop, other.stop)):
+            raise ConfigError(f"--results: {where} and {folder} both hold {unit['method']} run {unit['run']} on "
+                              f"scenario {unit['scenario_hash']}; remove the stale one")
+    played[owner].append((episodes, folder))
 
 
 def select(frame: pd.DataFrame, base: Scenario, vary: str | None = None) -> pd.DataFrame:

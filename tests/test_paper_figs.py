@@ -250,6 +250,25 @@ def test_a_rebuild_from_fewer_results_drops_what_they_cannot_support(built, tmp_
     assert len(table4) == 5 and set(table4["verdict"]) == {claims.UNMEASURED}
 
 
+def test_two_units_of_one_run_are_an_error_naming_both(built, tmp_path):
+    """A stale unit beside the one that replaced it under another key (``--resume`` after a retune): the reader
+    refuses to pick one. The oracle's per-episode units of one run are not such a pair."""
+    root, _ = built
+    folder = tmp_path / "default"
+    shutil.copytree(root / "default", folder)
+    assert len(list((folder / "units").glob("sca-run0-*"))) == 2  # two episode blocks of one run: read as before
+    assert len(load(root, "default").episodes) == len(data.load_results(
+        [folder], data.plan_scenarios(small_scenario(), SMOKE_PLAN)).episodes)
+    unit = next((folder / "units").glob("random-run0-*"))
+    stale = unit.with_name(unit.name[:-8] + "00000000")
+    shutil.copytree(unit, stale)
+    with pytest.raises(ConfigError, match=r"both hold random run 0 on scenario [0-9a-f]+; remove the stale one$"
+                       ) as error:
+        data.load_results([folder], data.plan_scenarios(small_scenario(), SMOKE_PLAN))
+    message = str(error.value)
+    assert message.startswith("--results: ") and str(unit) in message and str(stale) in message
+
+
 def sweep_rows(field: str, levels: dict) -> pd.DataFrame:
     """Ok eval rows of a synthetic sweep over ``field``: ``levels`` maps each value to {method: (run 0's level,
     run 1's, …)}; eval episode e (of 8) adds e to every run's level."""
