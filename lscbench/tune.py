@@ -16,6 +16,7 @@ import argparse
 import dataclasses
 import importlib.util
 import multiprocessing
+import signal
 import sys
 import time
 from datetime import datetime, timezone
@@ -229,6 +230,32 @@ def work(plan: Plan, deadline: float | None, worker: int = 0) -> None:
                        catch=(Exception,))
 
 
+def run_workers(target, arguments: list[tuple]) -> None:
+    """Run ``target(*args)`` in one spawned process per entry of ``arguments`` and wait for all of them.
+
+    A SIGTERM to this process (``kill PID``), or Ctrl-C, stops the workers too: by default it ends the parent
+    alone, and the workers went on writing the study until killed one by one.
+    """
+    context = multiprocessing.get_context("spawn")
+    workers = [context.Process(target=target, args=args) for args in arguments]
+    previous = signal.signal(signal.SIGTERM, _exit_on_signal)
+    try:
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        for w in workers:
+            if w.is_alive():
+                w.terminate()
+                w.join()
+
+
+def _exit_on_signal(signum: int, frame) -> None:
+    raise SystemExit(128 + signum)
+
+
 def report(study, trial) -> None:
     """One line per finished trial (a pruned trial shows its last intermediate score)."""
     best = f"{study.best_value:.2f}" if complete(study) else "-"
@@ -267,12 +294,7 @@ def main(argv: list[str] | None = None) -> int:
     if plan.jobs == 1:
         work(plan, deadline)
     else:
-        context = multiprocessing.get_context("spawn")
-        workers = [context.Process(target=work, args=(plan, deadline, k)) for k in range(plan.jobs)]
-        for w in workers:
-            w.start()
-        for w in workers:
-            w.join()
+        run_workers(work, [(plan, deadline, k) for k in range(plan.jobs)])
     study = open_study(plan)
     done, full = finished(study), complete(study)
     print(f"study {plan.study_name}: {len(full)} complete, {len(done) - len(full)} pruned, "

@@ -3,6 +3,11 @@ scored on the val split only, the written file and its provenance, and the refus
 
 import dataclasses
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 import tomllib
 from pathlib import Path
 
@@ -74,6 +79,42 @@ def test_a_study_resumes_scores_on_val_only_and_writes_its_best(tmp_path, monkey
     trials = optuna.load_study(study_name=plan.study_name, storage=plan.storage).trials
     assert len(trials) == 3
     assert trials[2].params not in (trials[0].params, trials[1].params)  # resumed, it samples anew
+
+
+def spawned_children(pid: int) -> list[int]:
+    """The multiprocessing workers that process ``pid`` spawned and that are still running (Linux's /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            command = (stat.parent / "cmdline").read_bytes()
+        except OSError:  # gone meanwhile
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z" and b"spawn_main" in command:
+            found.append(int(stat.parent.name))
+    return found
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the process table from /proc")
+def test_a_sigterm_to_tune_stops_its_workers():
+    """``tune --jobs N`` runs its workers through ``run_workers``: a plain ``kill PID`` of the parent used to leave
+    them running."""
+    script = "import time; from lscbench.tune import run_workers; run_workers(time.sleep, [(300,), (300,)])"
+    parent, workers = subprocess.Popen([sys.executable, "-c", script]), []
+    try:
+        deadline = time.monotonic() + 120
+        while len(workers) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+            workers = spawned_children(parent.pid)
+        assert len(workers) == 2
+        parent.send_signal(signal.SIGTERM)
+        assert parent.wait(timeout=60) == 128 + signal.SIGTERM
+        assert not [pid for pid in workers if Path(f"/proc/{pid}").exists()]
+    finally:
+        parent.kill()
+        for pid in workers:  # left behind, they would sleep on beside the test run
+            if Path(f"/proc/{pid}").exists():
+                os.kill(pid, signal.SIGKILL)
 
 
 def test_a_trial_scores_the_feasible_sum_rate_so_a_collision_earns_nothing():
