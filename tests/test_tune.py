@@ -147,12 +147,13 @@ def test_a_retuned_file_makes_a_new_unit_so_resume_trains_deeplsc_tuned_again(tm
     keeps the units of the methods that read no such file."""
     directory = tmp_path / "tuned"
     monkeypatch.setattr(tuned_files, "TUNED_DIR", directory)
-    scenario = Scenario.preset("default").with_overrides(SMALL[1::2])
+    tiny = ["--set", "n_uavs=2", "--set", "n_slots=8", "--set", "uav_speed=50"]  # 8 slots: trains in seconds
+    scenario = Scenario.preset("default").with_overrides(tiny[1::2])
     config = dataclasses.replace(SCHEMES["deeplsc"], hidden=16)
     write_tuned(directory / "small.toml", config, {"scenario_hash": scenario.content_hash()})
     out = tmp_path / "r"
     args = ["--methods", "random,deeplsc-tuned", "--profile", "smoke", "--episodes", "1", "--jobs", "1",
-            "--out", str(out), *SMALL]
+            "--out", str(out), *tiny]
     assert compare.main(args) == 0
     assert compare.main([*args, "--resume"]) == 0
     assert len(json.loads((out / "meta.json").read_text())["resumed_units"]) == 2
