@@ -117,9 +117,9 @@ class Method:
         missing tuned file): the harness asks before any work starts."""
 
     def settings(self, scenario: Scenario) -> dict:
-        """What else than the code and the unit's scenario, profile, seed and run decides this method's results on
-        ``scenario``: values read from a committed file (a tuned configuration). Part of a unit's identity, so
-        that ``--resume`` never keeps a unit made under other settings; none by default."""
+        """What decides this method's results on ``scenario`` beyond the code and a unit's scenario, profile, seed
+        and run: values read from a committed file (a tuned configuration). Part of a unit's identity, so that
+        ``--resume`` never keeps a unit made under other settings; none by default."""
         return {}
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
