@@ -78,6 +78,7 @@ class BatchEnv:
         self.collided = np.empty((b, T), dtype=bool)
         self.headings = np.empty((b, T, M))
         self._Hc = uav_channels(self.positions[:, 0], s)
+        self._plan = None  # the safety layer's, made at its first call
         return self._observe()
 
     def current_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -118,7 +119,8 @@ class BatchEnv:
             straight = np.zeros(u.shape[:-1], dtype=bool)
         safety: dict[str, Any] = {}
         if self.safety and next_positions is None:
-            move = safe_headings(u, u_end, headings, straight, t, s)
+            move = safe_headings(u, u_end, headings, straight, t, s, self._plan)
+            self._plan = move.plan
             headings, straight = move.headings, move.straight
             safety = {"safety_changed": move.changed, "safe": move.safe}
         rate = sum_rate(self._Hc, W, s.noise_uav_w)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pandas as pd
+import pytest
 import torch
 from conftest import SMALL_SMOKE
 
@@ -9,8 +10,11 @@ from lscbench import Scenario, compare, make_episodes
 from lscbench.agents import SCHEMES, Agent
 from lscbench.agents.rollout import rollout
 from lscbench.env import BatchEnv, LSCEnv, SafetyLayer
-from lscbench.model.mobility import move_uavs, must_fly_straight, slots_needed, straight_flight_path
-from lscbench.model.safety import safe_headings
+from lscbench.model.mobility import (
+    move_uavs, must_fly_straight, slots_needed, straight_flight_path, straight_heading,
+)
+from lscbench.episodes import Episodes
+from lscbench.model.safety import safe_headings, search_plan, start_plan
 
 
 def crowded() -> Scenario:
@@ -28,6 +32,11 @@ def straight_home_keeps_apart(u: np.ndarray, u_end: np.ndarray, moves: int, s: S
     """Whether flying straight home from u (B, M, 2) for ``moves`` slots keeps every pair ≥ D_min: (B,)."""
     path = straight_flight_path(u, u_end, moves, s.uav_speed)
     return np.all(np.stack([pair_distances(path[:, k]) for k in range(moves + 1)]) >= s.d_min, axis=(0, 2))
+
+
+def pairs_apart_along(path: np.ndarray, s: Scenario) -> np.ndarray:
+    """Whether every pair keeps D_min at every slot of path (B, K+1, M, 2), by loops: (B,)."""
+    return np.all([pair_distances(path[:, k]) >= s.d_min for k in range(path.shape[1])], axis=(0, 2))
 
 
 def play(s: Scenario, episodes, proposals, safety: bool) -> BatchEnv:
@@ -58,47 +67,71 @@ def test_from_a_safe_state_every_episode_ends_without_uav_collisions_and_with_it
     np.testing.assert_allclose(guarded.positions[:, -1], episodes.uav_end, atol=1e-6)
 
 
-def test_from_unsafe_starts_it_steers_the_uavs_back_to_safe_states_while_they_can_turn():
-    # On the base scenario most straight flights from the start lose D_min, so no move is safe at first and the
-    # layer's fallback decides whether the UAVs get apart before the straight-flight rule takes them over. Breaking
-    # ties by the count of lost separations left 5 of these 86 episodes colliding; the intrusion leaves none.
+def test_from_unsafe_starts_the_searched_plans_keep_every_pair_apart_to_the_end():
+    # On the base scenario most straight flights from the start lose D_min (12 of the 16 quick eval episodes),
+    # so the layer starts from the search's plan. Steering by the intrusion of straight completions alone (the
+    # layer before it had plans) left 4 of these 128 flights with random headings colliding (3 with seed 1),
+    # and 5 of the 32 quick eval episodes of the -safe learners; with a safe plan from the start none may.
     s = Scenario.preset("default")
-    episodes = make_episodes(s, 128, seed=2, split="val")
+    episodes = make_episodes(s, 16, seed=0, split="eval").select(np.tile(np.arange(16), 8))
     unsafe = ~straight_home_keeps_apart(episodes.uav_start, episodes.uav_end, s.n_slots, s)
     assert unsafe.sum() > len(episodes) / 2
+    plans = start_plan(episodes.uav_start, episodes.uav_end, 0, s)
+    assert plans.safe.all()
+    np.testing.assert_array_equal(plans.safe, pairs_apart_along(plans.path, s))
     draws = np.random.default_rng(0).uniform(-np.pi, np.pi, (s.n_slots, len(episodes), s.n_uavs))
-    guarded = play(s, episodes, lambda t: draws[t], safety=True)
-    closest = np.min([pair_distances(guarded.positions[:, t]).min(-1) for t in range(s.n_slots + 1)], axis=0)
-    assert np.mean(closest[unsafe] < s.d_min) <= 0.02
-    np.testing.assert_allclose(guarded.positions[:, -1], episodes.uav_end, atol=1e-6)
+    env = BatchEnv(s, episodes, safety=True)
+    env.reset()
+    W = np.zeros((len(episodes), s.n_antennas, s.n_uavs + s.n_antennas), dtype=complex)
+    for t in range(s.n_slots):
+        info = env.step_decoded(W, draws[t])[3]
+        assert info["safe"].all(), t
+    closest = np.min([pair_distances(env.positions[:, t]).min(-1) for t in range(s.n_slots + 1)], axis=0)
+    assert np.all(closest >= s.d_min)
+    np.testing.assert_allclose(env.positions[:, -1], episodes.uav_end, atol=1e-6)
 
 
-def test_it_keeps_every_proposal_that_leads_to_a_safe_state_and_moves_only_to_safe_ones():
-    s = crowded()
-    rng = np.random.default_rng(1)
-    episodes = make_episodes(s, 200, seed=1, split="train")
-    draws = rng.uniform(-np.pi, np.pi, (s.n_slots, len(episodes), s.n_uavs))
-    flown = play(s, episodes, lambda t: draws[t], safety=False).positions  # states the rule keeps reachable
-    for t in (0, 5, 9):
-        u = flown[:, t]
-        proposal = rng.uniform(-np.pi, np.pi, (len(episodes), s.n_uavs))
-        rule = must_fly_straight(u, episodes.uav_end, t, s.n_slots, s.uav_speed)
-        move = safe_headings(u, episodes.uav_end, proposal, rule, t, s)
-        proposed, _ = move_uavs(u, episodes.uav_end, proposal, rule, s.uav_speed)
-        kept = straight_home_keeps_apart(proposed, episodes.uav_end, s.n_slots - t - 1, s)
-        assert kept.any() and not kept.all()
-        assert not move.changed[kept].any()
-        np.testing.assert_array_equal(move.headings[kept], proposal[kept])
-        np.testing.assert_array_equal(move.straight[kept], rule[kept])
-        assert move.changed[~kept & move.safe].any(axis=-1).all()  # a safe move it found is another move
-        assert not move.changed[rule].any() and move.straight[rule].all()  # the rule's UAVs are left to it
-        moved, _ = move_uavs(u, episodes.uav_end, move.headings, move.straight, s.uav_speed)
-        np.testing.assert_array_equal(move.safe, straight_home_keeps_apart(moved, episodes.uav_end,
-                                                                           s.n_slots - t - 1, s))
-        now_safe = straight_home_keeps_apart(u, episodes.uav_end, s.n_slots - t, s)
-        assert now_safe.any() and move.safe[now_safe].all()  # from a safe state a safe move exists, and is found
-        # Missions stay reachable: every UAV can still reach home in the slots left.
-        assert np.all(slots_needed(moved, episodes.uav_end, s.uav_speed) <= s.n_slots - t - 1)
+def test_a_plan_is_what_its_moves_fly_under_the_rule_and_it_meets_every_mission():
+    s = Scenario.preset("default")
+    episodes = make_episodes(s, 48, seed=3, split="val")
+    drifted = play(s, episodes, lambda k: np.full((48, s.n_uavs), 0.5), safety=False).positions[:, 7]
+    for t, u in ((0, episodes.uav_start), (7, drifted)):
+        unsafe = ~straight_home_keeps_apart(u, episodes.uav_end, s.n_slots - t, s)
+        u_end = episodes.uav_end[unsafe]
+        plan = search_plan(u[unsafe], u_end, t, s)
+        position = u[unsafe]
+        for k in range(s.n_slots - t):
+            np.testing.assert_array_equal(plan.path[:, k], position)
+            rule = must_fly_straight(position, u_end, t + k, s.n_slots, s.uav_speed)
+            assert np.all(plan.straight[:, k][rule])  # where the rule flies a UAV straight, so does the plan
+            position, _ = move_uavs(position, u_end, plan.headings[:, k], plan.straight[:, k], s.uav_speed)
+        np.testing.assert_array_equal(plan.path[:, -1], position)
+        np.testing.assert_allclose(position, u_end, atol=1e-9)
+        np.testing.assert_array_equal(plan.safe, pairs_apart_along(plan.path, s))
+        assert plan.safe.mean() > 0.9
+
+
+def test_a_uav_whose_home_lies_on_a_straight_path_waits_for_the_other_to_pass():
+    """UAV 1 has no slack: the rule flies it straight along y = 0 from the start, over (0, 0) in slots 10 and 11.
+    UAV 0's home is (0, 0), 5 slots away: flying home at once, or on any straight completion, it waits there for
+    UAV 1. Only a plan that keeps it away until UAV 1 has passed keeps them apart."""
+    s = Scenario.preset("default").replace(n_uavs=2, n_slots=22, uav_speed=10.0, uav_start_box=((-105.0, 0.0),
+                                           (0.0, 50.0)), uav_end_box=((0.0, 105.0), (0.0, 0.0)))
+    start, end = np.array([[[0.0, 50.0], [-105.0, 0.0]]]), np.array([[[0.0, 0.0], [105.0, 0.0]]])
+    target = np.tile([[0.0, -300.0, 100.0]], (1, s.n_slots + 1, 1))
+    episodes = Episodes(s, 0, "eval", np.array([0]), start, end, target)
+    assert not straight_home_keeps_apart(start, end, s.n_slots, s).any()
+    unguarded, guarded = (BatchEnv(s, episodes, safety=safety) for safety in (False, True))
+    W = np.zeros((1, s.n_antennas, s.n_uavs + s.n_antennas), dtype=complex)
+    for env in (unguarded, guarded):
+        env.reset()
+        for t in range(s.n_slots):  # both UAVs propose to fly straight home
+            env.step_decoded(W, straight_heading(env.positions[:, t], end))
+    closest = lambda env: min(pair_distances(env.positions[:, t]).min() for t in range(s.n_slots + 1))  # noqa: E731
+    assert closest(unguarded) == pytest.approx(5.0)  # UAV 1 passes 5 m from UAV 0 at home
+    assert closest(guarded) >= s.d_min
+    np.testing.assert_allclose(guarded.positions[0, -1], end[0], atol=1e-9)
+    np.testing.assert_array_equal(guarded.positions[:, :, 1], unguarded.positions[:, :, 1])  # UAV 1 flew straight
 
 
 def test_the_torch_rollout_and_the_gymnasium_wrapper_agree_with_batch_env_step_for_step():

@@ -71,7 +71,7 @@ def rollout(
     u0, u_end, target = episode_tensors(episodes, device)
     scale = state_scale(s)
     hs = channel_vector(target, s)
-    u, hidden = u0, None
+    u, hidden, plan = u0, None, None
     positions, Hcs, Ws, states, straights = [u0], [], [], [], []
     for t in range(s.n_slots):
         Hc = uav_channels(u, s)
@@ -83,7 +83,8 @@ def rollout(
         else:
             straight = torch.zeros(u.shape[:-1], dtype=torch.bool, device=device)
         if safety:
-            move = safe_headings(*(a.detach().cpu().numpy() for a in (u, u_end, headings, straight)), t, s)
+            move = safe_headings(*(a.detach().cpu().numpy() for a in (u, u_end, headings, straight)), t, s, plan)
+            plan = move.plan
             replaced = torch.as_tensor(move.changed, device=device)
             headings = torch.where(replaced, torch.as_tensor(move.headings, dtype=headings.dtype, device=device),
                                    headings)

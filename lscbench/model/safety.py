@@ -1,52 +1,84 @@
 """The safety layer (methods.md §9): headings that keep D_min between the UAVs, chosen before they move.
 
-A joint position of the UAVs at slot t is *safe* when flying every UAV straight home from it, the move of the
-straight-flight rule, keeps every pair of UAVs at least D_min apart in every slot up to T. From a safe state a
-collision-free completion of every mission exists, and flying straight keeps the state safe (the next state's
-straight completion is the tail of this one). So a layer that moves only to safe states keeps every pair apart
-to the end, the UAVs that the rule has taken over and that can no longer turn included, where a check of the
-next slot alone lets two such UAVs meet.
+The layer carries a *plan*: a joint completion of every mission from the current slot to T, its moves and the
+positions they lead to, under the straight-flight rule. A plan is *safe* when every pair of UAVs stays at least
+D_min apart along it; then a collision-free completion exists. Each slot, given the proposed headings, the layer
 
-Each slot, given the proposed headings, the layer
-
-1. keeps the proposal where it leads to a safe state;
+1. keeps the proposal where flying straight home after it keeps every pair apart, and that straight flight
+   becomes the plan;
 2. otherwise chooses the UAVs' moves one after the other, in index order: UAV m takes, among its proposal, 16
-   headings evenly spaced from it and its straight move, the one nearest its proposal such that the UAVs already
-   decided, UAV m, and the UAVs after it flying straight lead to a safe state. From a safe state the straight
-   move is always such a choice, so the layer always finds one, and it changes only UAVs that must change (the
-   least total change is a search over 18^M joint moves; the greedy is its one-UAV-at-a-time approximation);
-3. where no choice is safe (straight flights from the start that cross: the state was never safe), takes the one
-   with the fewest pairs closer than D_min at the next slot, then the least intrusion (D_min − d, metres, summed
-   over the pairs closer than D_min in every slot of the straight completion), then the nearest, and says that
-   the state is not safe. The intrusion, unlike a count of lost separations, falls with every turn that opens a
-   gap, so the UAVs are steered back to a safe state while they can still turn; on the 16 eval episodes of
-   `default` replayed through the layer along the learners' flights, the count left 13 of 224 episodes colliding
-   and the intrusion 2.
+   headings evenly spaced from it and its straight move, each followed by the straight flight home, and its next
+   move in the plan, followed by the rest of the plan, the one nearest its proposal such that the UAVs already
+   decided, UAV m, and the UAVs after it following the plan keep every pair apart. Following the plan is always
+   such a choice, so from a safe plan the layer always finds a move, and the plan it leaves (the chosen
+   completions) is safe again: every pair stays apart to the end, the UAVs that the rule has taken over and
+   that can no longer turn included, where a check of the next slot alone lets two such UAVs meet;
+3. where the plan itself is not safe (none was found, below), makes the same choice by the fewest pairs closer
+   than D_min at the next slot, then the least intrusion (D_min − d, metres, summed over the pairs closer than
+   D_min in every slot of the completions), then the nearest, and says that the next state is not safe. The
+   intrusion, unlike a count of lost separations, falls with every turn that opens a gap, so the UAVs are
+   steered apart while they can still turn.
 
-The completions fly straight home at once, so the layer cannot make a UAV wait: where a UAV's destination lies
-on the path of another that the rule already flies straight, every completion parks the first at home before the
-second passes, and no choice of one move separates them (a family of completions that loiter before flying home
-would).
+The plan at an episode's start, and wherever the layer holds none that is safe, is the straight flight home if
+that keeps every pair apart, else the result of a search (``search_plan``): each UAV chooses among its straight
+flight, *detours* (straight for i slots, then one heading for j slots, then straight home) and *holds* (straight
+for i slots, then two opposite headings in turn for 2j slots, which waits near one point, then straight home),
+by coordinate descent on the intrusion against the others' choices. On the base scenario the straight flights
+from the start lose D_min in most episodes (12 of the 16 `quick` eval episodes), and a UAV whose destination
+lies on another's path must wait for it to pass: no move chosen against straight completions alone achieves
+that, a hold does.
 
-It reads only the UAVs' current positions and destinations, which every causal method sees; the target's future
-is unknown, so it keeps the UAVs apart from each other only, as methods.md §9 asks. Missions stay reachable: a
-UAV that the rule leaves free is at most T − t − 2 slots from home, and one move adds at most one slot.
-Positions in metres, headings in radians, batch axes first; numpy only (the torch rollout calls it on detached
-values: a heading the layer replaces carries no gradient, as one the rule overrides carries none).
+It reads only the UAVs' current positions and destinations, which every causal method sees, and its own plan,
+made from earlier positions; the target's future is unknown, so it keeps the UAVs apart from each other only, as
+methods.md §9 asks. Missions stay reachable: the rule applies along every plan, a UAV that the rule leaves free
+is at most T − t − 2 slots from home, and one move adds at most one slot. Positions in metres, headings in
+radians, batch axes first; numpy only (the torch rollout calls it on detached values: a heading the layer
+replaces carries no gradient, as one the rule overrides carries none).
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from lscbench.model.constraints import uav_pair_violations
-from lscbench.model.mobility import move_uavs, straight_flight_path, straight_heading, wrap_angle
+from lscbench.model.mobility import (
+    move_uavs, must_fly_straight, straight_flight_path, straight_heading, wrap_angle,
+)
 from lscbench.model.scenario import Scenario
 
 SPACED_HEADINGS = 16
 """Headings a UAV may take instead of its proposal: evenly spaced from it, the proposal itself the first."""
+DETOUR_HEADINGS = 8
+"""Headings of the search's detours and holds, evenly spaced from 0."""
+LONGEST_DETOUR = 4
+"""The longest detour of the search, in slots (its longest hold lasts twice as long)."""
+DETOUR_START_STRIDE = 2
+"""The search's detours and holds start every this many slots."""
+DESCENT_SWEEPS = 4
+"""Sweeps of the search's coordinate descent over the UAVs."""
+SEARCH_CACHE_SIZE = 4096
+"""Searched plans remembered (by slot and positions): a learner starts every rollout at one of its train
+episodes, whose first plan is then searched once."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A joint completion of B episodes from slot t: K = T − t moves of M UAVs, under the straight-flight rule."""
+
+    headings: np.ndarray
+    """(B, K, M) rad: each move's heading (unused where the UAV flies straight)."""
+    straight: np.ndarray
+    """(B, K, M) bool: the moves that fly straight home."""
+    path: np.ndarray
+    """(B, K+1, M, 2) m: the positions at slots t … T that the moves lead to."""
+    safe: np.ndarray
+    """(B,) bool: whether every pair of UAVs stays at least D_min apart along the path."""
+
+    def rows(self, index) -> Plan:
+        return Plan(self.headings[index], self.straight[index], self.path[index], self.safe[index])
 
 
 @dataclass(frozen=True)
@@ -60,37 +92,161 @@ class SafeMove:
     changed: np.ndarray
     """(B, M) bool: the UAVs whose proposed move the layer replaced."""
     safe: np.ndarray
-    """(B,) bool: whether the next state is safe (False only where no candidate was)."""
+    """(B,) bool: whether the plan from the next state is safe (False only where the layer had none)."""
+    plan: Plan
+    """The plan from slot t+1, to be handed to the layer's next call."""
 
 
-def separations_lost(u_next: np.ndarray, u_end: np.ndarray, moves_left: int, scenario: Scenario
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs closer than D_min at u(t+1), and summed over u(t+1) … u(T) when every UAV flies straight home
-    from u(t+1) for the ``moves_left`` = T − t − 1 moves after it: u_next (..., M, 2), u_end broadcastable →
-    int (...), int (...)."""
-    s = scenario
-    path = straight_flight_path(u_next, np.broadcast_to(u_end, u_next.shape), moves_left, s.uav_speed)
-    lost = uav_pair_violations(path, s.d_min)  # (..., moves_left + 1)
-    return lost[..., 0], np.sum(lost, axis=-1)
+def keeps_apart(path: np.ndarray, d_min: float) -> np.ndarray:
+    """Whether every pair of UAVs is at least D_min apart at every slot of path (..., K+1, M, 2): → bool (...)."""
+    return np.sum(uav_pair_violations(path, d_min), axis=-1) == 0
+
+
+def straight_plan(u: np.ndarray, u_end: np.ndarray, moves: int, scenario: Scenario) -> Plan:
+    """Every UAV flies straight home from u (B, M, 2) for ``moves`` slots."""
+    path = straight_flight_path(u, np.broadcast_to(u_end, u.shape), moves, scenario.uav_speed)
+    shape = (u.shape[0], moves, u.shape[1])
+    return Plan(np.zeros(shape), np.ones(shape, dtype=bool), path, keeps_apart(path, scenario.d_min))
+
+
+def start_plan(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) -> Plan:
+    """The layer's plan from u (B, M, 2) at slot t when it holds none: the straight flights where they keep
+    every pair apart, the search's plan elsewhere."""
+    plan = straight_plan(u, u_end, scenario.n_slots - t, scenario)
+    rows = np.flatnonzero(~plan.safe)
+    if len(rows) == 0:
+        return plan
+    found = [_cached_search(u[b], u_end[b], t, scenario) for b in rows]
+    parts = {name: getattr(plan, name).copy() for name in ("headings", "straight", "path", "safe")}
+    for b, one in zip(rows, found):
+        for name in parts:
+            parts[name][b] = getattr(one, name)[0]
+    return Plan(**parts)
 
 
 def safe_headings(u: np.ndarray, u_end: np.ndarray, proposal: np.ndarray, rule_straight: np.ndarray, t: int,
-                  scenario: Scenario) -> SafeMove:
+                  scenario: Scenario, plan: Plan | None = None) -> SafeMove:
     """The layer's moves at slot t: u, u_end (B, M, 2) m; proposal (B, M) rad; rule_straight (B, M) bool, the
-    UAVs that the straight-flight rule (or the method) already flies straight, which the layer leaves so."""
+    UAVs that the straight-flight rule (or the method) already flies straight, which the layer leaves so;
+    ``plan``, the one the layer's call at slot t − 1 returned (None at the start: it is made from u)."""
     s = scenario
     left = s.n_slots - t - 1
+    if plan is None or not plan.safe.all():
+        plan = _replan(u, u_end, t, s, plan)
     proposal = np.asarray(proposal, dtype=float)
     headings, straight = proposal.copy(), np.asarray(rule_straight, dtype=bool).copy()
     nxt, _ = move_uavs(u, u_end, headings, straight, s.uav_speed)
-    _, lost = separations_lost(nxt, u_end, left, s)
-    safe = lost == 0
-    rows = np.flatnonzero(~safe)
+    kept = straight_plan(nxt, u_end, left, s)
+    rows = np.flatnonzero(~kept.safe)
     changed = np.zeros(proposal.shape, dtype=bool)
+    parts = {name: getattr(kept, name) for name in ("headings", "straight", "path", "safe")}
     if len(rows):
-        h, st, ch, ok = _choose_one_by_one(u[rows], u_end[rows], proposal[rows], straight[rows], left, s)
-        headings[rows], straight[rows], changed[rows], safe[rows] = h, st, ch, ok
-    return SafeMove(headings, straight, changed, safe)
+        h, st, ch, chosen = _choose_one_by_one(u[rows], u_end[rows], proposal[rows], straight[rows],
+                                              plan.rows(rows), left, s)
+        headings[rows], straight[rows], changed[rows] = h, st, ch
+        for name in parts:
+            parts[name][rows] = getattr(chosen, name)
+    return SafeMove(headings, straight, changed, parts["safe"].copy(), Plan(**parts))
+
+
+def _replan(u, u_end, t: int, scenario: Scenario, plan: Plan | None) -> Plan:
+    """``plan`` with its rows that are not safe (all rows where it is None) made again from u."""
+    if plan is None:
+        return start_plan(u, u_end, t, scenario)
+    rows = np.flatnonzero(~plan.safe)
+    again = start_plan(u[rows], u_end[rows], t, scenario)
+    parts = {name: getattr(plan, name).copy() for name in ("headings", "straight", "path", "safe")}
+    for name in parts:
+        parts[name][rows] = getattr(again, name)
+    return Plan(**parts)
+
+
+@functools.cache
+def _detour_schedules(moves: int) -> tuple[np.ndarray, np.ndarray]:
+    """The search's options over ``moves`` slots: straight (O, K) bool and headings (O, K) rad, the straight
+    flight first, then detours and holds by their length j, start slot i and heading."""
+    straight, headings = [np.ones(moves, dtype=bool)], [np.zeros(moves)]
+    directions = 2 * np.pi * np.arange(DETOUR_HEADINGS) / DETOUR_HEADINGS
+    for j in range(1, LONGEST_DETOUR + 1):
+        for i in range(0, moves - 1, DETOUR_START_STRIDE):
+            for theta in directions:
+                for turns in ((theta,) * j, (theta, theta + np.pi) * j):  # a detour, then a hold
+                    flags, angles = np.ones(moves, dtype=bool), np.zeros(moves)
+                    span = slice(i, min(i + len(turns), moves))
+                    flags[span] = False
+                    angles[span] = np.asarray(turns)[: span.stop - span.start]
+                    straight.append(flags)
+                    headings.append(angles)
+    return np.array(straight), np.array(headings)
+
+
+def _cached_search(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) -> Plan:
+    """``search_plan`` for one episode, u, u_end (M, 2), remembered by the slot and positions (a learner's
+    rollouts start from its train episodes again and again); the scenario's hash names the physics."""
+    key = (scenario.content_hash(), t, u.tobytes(), u_end.tobytes())
+    plan = _SEARCHED.get(key)
+    if plan is None:
+        plan = search_plan(u[None], u_end[None], t, scenario)
+        if len(_SEARCHED) >= SEARCH_CACHE_SIZE:
+            _SEARCHED.pop(next(iter(_SEARCHED)))
+        _SEARCHED[key] = plan
+    return plan
+
+
+_SEARCHED: dict[tuple, Plan] = {}
+
+
+def search_plan(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) -> Plan:
+    """A plan from u, u_end (b, M, 2) at slot t by the search of the module docstring: the UAVs choose in turn,
+    starting from the straight flights, each the option with the least intrusion against the others' choices
+    (the first such option: the straight flight, then the shortest detours), until every pair keeps apart or
+    ``DESCENT_SWEEPS`` sweeps are done. Each choice lowers the total intrusion or keeps it, so the plan is never
+    worse than the straight flights. A UAV's options are flown (under the rule) only once it has to choose."""
+    s = scenario
+    moves = s.n_slots - t
+    m_count = u.shape[1]
+    flags, angles = _detour_schedules(moves)
+    choice = np.zeros(u.shape[:2], dtype=int)
+    chosen = np.moveaxis(straight_flight_path(u, u_end, moves, s.uav_speed), 1, 2)  # (b, M, K+1, 2)
+    flown: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    limit = s.d_min**2
+    for m in np.tile(np.arange(m_count), DESCENT_SWEEPS):
+        others = np.delete(chosen, m, axis=1)  # (b, M−1, K+1, 2)
+        # Only the episodes where this UAV's choice comes closer than D_min to another's choose again.
+        rows = np.flatnonzero(np.any(np.sum((chosen[:, m, None] - others) ** 2, axis=-1) < limit, axis=(1, 2)))
+        if len(rows) == 0:
+            if keeps_apart(np.moveaxis(chosen, 1, 2), s.d_min).all():
+                break
+            continue
+        if m not in flown:
+            flown[m] = _fly_options(u[:, m], u_end[:, m], t, flags, angles, s)
+        options = flown[m][0]
+        squared = np.sum((options[rows, :, None] - others[rows, None]) ** 2, axis=-1)  # (r, O, M−1, K+1)
+        intrusion = np.sum(s.d_min - np.sqrt(np.minimum(squared, limit)), axis=(2, 3))
+        choice[rows, m] = np.argmin(intrusion, axis=-1)
+        chosen[rows, m] = options[rows, choice[rows, m]]
+    chosen_straight = np.ones(choice.shape + (moves,), dtype=bool)  # (b, M, K): the straight flight, option 0
+    for m, (_, straight) in flown.items():
+        chosen_straight[:, m] = straight[np.arange(len(u)), choice[:, m]]
+    chosen_headings = np.where(chosen_straight, 0.0, angles[choice])
+    path = np.moveaxis(chosen, 1, 2)
+    return Plan(np.moveaxis(chosen_headings, 1, 2), np.moveaxis(chosen_straight, 1, 2), path,
+                keeps_apart(path, s.d_min))
+
+
+def _fly_options(u, u_end, t: int, flags, angles, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """One UAV's O options of the search, from u, u_end (b, 2) at slot t, with the straight-flight rule applied
+    along each: → positions (b, O, K+1, 2) m at slots t … T and straight (b, O, K) bool, the moves flown."""
+    s = scenario
+    end = np.broadcast_to(u_end[:, None], (len(u), len(flags), 2))
+    position = np.broadcast_to(u[:, None], end.shape)
+    path, straight = [position], []
+    for k in range(flags.shape[1]):
+        fly_straight = flags[:, k] | must_fly_straight(position, end, t + k, s.n_slots, s.uav_speed)
+        position, _ = move_uavs(position, end, angles[:, k], fly_straight, s.uav_speed)
+        path.append(position)
+        straight.append(fly_straight)
+    return np.stack(path, axis=2), np.stack(straight, axis=-1)
 
 
 def _candidate_completions(u, u_end, proposal, left: int, scenario: Scenario):
@@ -126,19 +282,28 @@ def _candidate_losses(mine, others, d_min: float) -> tuple[np.ndarray, np.ndarra
     return now, np.sum(intrusion, axis=(1, 3))
 
 
-def _choose_one_by_one(u, u_end, proposal, forced, left: int, scenario: Scenario):
-    """Step 2 and 3 of the module docstring for b episodes: → headings, straight, changed (b, M), safe (b,)."""
+def _choose_one_by_one(u, u_end, proposal, forced, plan: Plan, left: int, scenario: Scenario):
+    """Steps 2 and 3 of the module docstring for b episodes, from their plan at slot t: → headings, straight,
+    changed (b, M) and the plan from slot t+1."""
     s = scenario
     b, m_count = proposal.shape
     cand_heading, cand_straight, completions = _candidate_completions(u, u_end, proposal, left, s)
-    completions = np.moveaxis(completions, 1, -2)  # (b, K+1, C, M, 2)
     home = cand_heading[..., -1]
-    headings, straight = proposal.copy(), np.ones_like(forced)  # the UAVs not yet decided fly straight
-    chosen = completions[:, :, -1].copy()  # (b, K+1, M, 2): every UAV's straight completion
+    # The plan's next move is the last candidate, its rest the completion.
+    cand_heading = np.concatenate([cand_heading, np.where(plan.straight[:, 0], home, plan.headings[:, 0])[..., None]],
+                                  axis=-1)
+    cand_straight = np.concatenate([cand_straight, plan.straight[:, 0, :, None]], axis=-1)
+    completions = np.concatenate([np.moveaxis(completions, 1, -2), plan.path[:, 1:, None]], axis=2)  # (b, K+1, C, M, 2)
+    follow = cand_heading.shape[-1] - 1
+    headings, straight = proposal.copy(), plan.straight[:, 0].copy()  # the UAVs not yet decided follow the plan
+    chosen = plan.path[:, 1:].copy()  # (b, K+1, M, 2)
+    following = np.ones(forced.shape, dtype=bool)
     changed = np.zeros(forced.shape, dtype=bool)
     pick = np.arange(b)
     for m in range(m_count):
-        if forced[:, m].all():  # the rule flies this UAV straight in every episode: one move, nothing to choose
+        if forced[:, m].all():  # flown straight in every episode: one move, nothing to choose
+            straight[:, m], following[:, m] = True, False
+            chosen[:, :, m] = completions[:, :, follow - 1, m]  # the plan's own move where the rule forces it
             continue
         rest = [k for k in range(m_count) if k != m]
         now, intrusion = _candidate_losses(completions[..., m, :], chosen[:, :, rest], s.d_min)
@@ -151,6 +316,9 @@ def _choose_one_by_one(u, u_end, proposal, forced, left: int, scenario: Scenario
         headings[:, m] = cand_heading[pick, m, best]
         straight[:, m] = cand_straight[pick, m, best]
         chosen[:, :, m] = completions[pick, :, best, m]
+        following[:, m] = best == follow
         changed[:, m] = (best != 0) & ~forced[:, m]  # candidate 0 is the proposal itself
-    safe = np.sum(uav_pair_violations(chosen, s.d_min), axis=-1) == 0
-    return np.where(straight, home, headings), straight, changed, safe
+    rest_straight = np.where(following[:, None], plan.straight[:, 1:], True)
+    rest_headings = np.where(following[:, None], plan.headings[:, 1:], 0.0)
+    after = Plan(rest_headings, rest_straight, chosen, keeps_apart(chosen, s.d_min))
+    return np.where(straight, home, headings), straight, changed, after
