@@ -24,9 +24,12 @@ that keeps every pair apart, else the result of a search (``search_plan``): each
 flight, *detours* (straight for i slots, then one heading for j slots, then straight home) and *holds* (straight
 for i slots, then two opposite headings in turn for 2j slots, which waits near one point, then straight home),
 by coordinate descent on the intrusion against the others' choices. On the base scenario the straight flights
-from the start lose D_min in most episodes (12 of the 16 `quick` eval episodes), and a UAV whose destination
-lies on another's path must wait for it to pass: no move chosen against straight completions alone achieves
-that, a hold does.
+from the start lose D_min in most episodes (12 of the 16 `quick` eval episodes). Steered from there by the
+intrusion of straight completions alone, one slot at a time (the layer before it had plans), a UAV whose
+destination lies on another's path sometimes reached it before the other had passed: 4 of 128 flights with
+random headings over those 16 episodes collided, and none does from the searched plans (``test_safety``). The
+search found a safe plan for every start tried: 86 of 128 val episodes of `default` (seed 2) need one, and
+25 to 55 of 64 eval episodes at M = 3, 5 and T = 50.
 
 It reads only the UAVs' current positions and destinations, which every causal method sees, and its own plan,
 made from earlier positions; the target's future is unknown, so it keeps the UAVs apart from each other only, as
@@ -38,6 +41,7 @@ replaces carries no gradient, as one the rule overrides carries none).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -78,7 +82,15 @@ class Plan:
     """(B,) bool: whether every pair of UAVs stays at least D_min apart along the path."""
 
     def rows(self, index) -> Plan:
+        """The plans of the episodes at ``index``."""
         return Plan(self.headings[index], self.straight[index], self.path[index], self.safe[index])
+
+    def with_rows(self, index, other: Plan) -> Plan:
+        """A copy whose episodes at ``index`` have ``other``'s plans, one row of ``other`` per index."""
+        parts = {f.name: getattr(self, f.name).copy() for f in dataclasses.fields(self)}
+        for name, array in parts.items():
+            array[index] = getattr(other, name)
+        return Plan(**parts)
 
 
 @dataclass(frozen=True)
@@ -113,15 +125,9 @@ def start_plan(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) -> 
     """The layer's plan from u (B, M, 2) at slot t when it holds none: the straight flights where they keep
     every pair apart, the search's plan elsewhere."""
     plan = straight_plan(u, u_end, scenario.n_slots - t, scenario)
-    rows = np.flatnonzero(~plan.safe)
-    if len(rows) == 0:
-        return plan
-    found = [_cached_search(u[b], u_end[b], t, scenario) for b in rows]
-    parts = {name: getattr(plan, name).copy() for name in ("headings", "straight", "path", "safe")}
-    for b, one in zip(rows, found):
-        for name in parts:
-            parts[name][b] = getattr(one, name)[0]
-    return Plan(**parts)
+    for b in np.flatnonzero(~plan.safe):
+        plan = plan.with_rows([b], _cached_search(u[b], u_end[b], t, scenario))
+    return plan
 
 
 def safe_headings(u: np.ndarray, u_end: np.ndarray, proposal: np.ndarray, rule_straight: np.ndarray, t: int,
@@ -139,14 +145,12 @@ def safe_headings(u: np.ndarray, u_end: np.ndarray, proposal: np.ndarray, rule_s
     kept = straight_plan(nxt, u_end, left, s)
     rows = np.flatnonzero(~kept.safe)
     changed = np.zeros(proposal.shape, dtype=bool)
-    parts = {name: getattr(kept, name) for name in ("headings", "straight", "path", "safe")}
     if len(rows):
         h, st, ch, chosen = _choose_one_by_one(u[rows], u_end[rows], proposal[rows], straight[rows],
                                               plan.rows(rows), left, s)
         headings[rows], straight[rows], changed[rows] = h, st, ch
-        for name in parts:
-            parts[name][rows] = getattr(chosen, name)
-    return SafeMove(headings, straight, changed, parts["safe"].copy(), Plan(**parts))
+        kept = kept.with_rows(rows, chosen)
+    return SafeMove(headings, straight, changed, kept.safe.copy(), kept)
 
 
 def _replan(u, u_end, t: int, scenario: Scenario, plan: Plan | None) -> Plan:
@@ -154,11 +158,7 @@ def _replan(u, u_end, t: int, scenario: Scenario, plan: Plan | None) -> Plan:
     if plan is None:
         return start_plan(u, u_end, t, scenario)
     rows = np.flatnonzero(~plan.safe)
-    again = start_plan(u[rows], u_end[rows], t, scenario)
-    parts = {name: getattr(plan, name).copy() for name in ("headings", "straight", "path", "safe")}
-    for name in parts:
-        parts[name][rows] = getattr(again, name)
-    return Plan(**parts)
+    return plan.with_rows(rows, start_plan(u[rows], u_end[rows], t, scenario))
 
 
 @functools.cache
