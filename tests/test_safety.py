@@ -30,8 +30,7 @@ def pair_distances(u: np.ndarray) -> np.ndarray:
 
 def straight_home_keeps_apart(u: np.ndarray, u_end: np.ndarray, moves: int, s: Scenario) -> np.ndarray:
     """Whether flying straight home from u (B, M, 2) for ``moves`` slots keeps every pair ≥ D_min: (B,)."""
-    path = straight_flight_path(u, u_end, moves, s.uav_speed)
-    return np.all(np.stack([pair_distances(path[:, k]) for k in range(moves + 1)]) >= s.d_min, axis=(0, 2))
+    return pairs_apart_along(straight_flight_path(u, u_end, moves, s.uav_speed), s)
 
 
 def pairs_apart_along(path: np.ndarray, s: Scenario) -> np.ndarray:

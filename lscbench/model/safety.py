@@ -103,10 +103,13 @@ class SafeMove:
     """(B, M) bool: the UAVs that fly straight home, the rule's and the layer's."""
     changed: np.ndarray
     """(B, M) bool: the UAVs whose proposed move the layer replaced."""
-    safe: np.ndarray
-    """(B,) bool: whether the plan from the next state is safe (False only where the layer had none)."""
     plan: Plan
     """The plan from slot t+1, to be handed to the layer's next call."""
+
+    @property
+    def safe(self) -> np.ndarray:
+        """(B,) bool: whether the plan from the next state is safe (False only where the layer had none)."""
+        return self.plan.safe
 
 
 def keeps_apart(path: np.ndarray, d_min: float) -> np.ndarray:
@@ -150,7 +153,7 @@ def safe_headings(u: np.ndarray, u_end: np.ndarray, proposal: np.ndarray, rule_s
                                               plan.rows(rows), left, s)
         headings[rows], straight[rows], changed[rows] = h, st, ch
         kept = kept.with_rows(rows, chosen)
-    return SafeMove(headings, straight, changed, kept.safe.copy(), kept)
+    return SafeMove(headings, straight, changed, kept)
 
 
 def _replan(u, u_end, t: int, scenario: Scenario, plan: Plan | None) -> Plan:
