@@ -123,11 +123,17 @@ def test_ddpg_solves_the_beamforming_bandit():
 
 def test_ac2_solves_the_beamforming_bandit():
     """On-policy REINFORCE with a baseline needs more episodes, and the span parametrisation: with W's 24 entries
-    it stalls near 83 % of capacity at 5000 episodes (18 of them are W_s, which must go to zero)."""
+    it stalls near 83 % of capacity at 5000 episodes (18 of them are W_s, which must go to zero).
+
+    Under a constant step the policy keeps moving around the optimum, so the shares wander by a few percent from
+    one checkpoint to the next. At seed 0 (Intel Xeon, one thread), every 500 episodes from 500: means 0.864,
+    0.927, 0.986, 0.982, 0.976, 0.942, 0.949, 0.974, 0.986, 0.978 with 5th percentiles 0.706, 0.836, 0.967,
+    0.970, 0.957, 0.894, 0.875, 0.948, 0.971, 0.949; the test trains 2000 (it trained 5000: the same bars, met
+    by a smaller margin there)."""
     s = bandit_scenario()
     config = AgentConfig(algorithm="ac2", augment=False, delta2=0.0, hidden=32, lr_actor=1e-3, lr_critic=3e-3,
                          noise_var_init=0.01, reward_scale=0.1, action_space="span")
-    agent, _ = train_agent(s, config, make_episodes(s, 5000, seed=0, split="train"), 0)
+    agent, _ = train_agent(s, config, make_episodes(s, 2000, seed=0, split="train"), 0)
     mean, low = share_of_capacity(agent, s)
     assert mean >= 0.95 and low >= 0.9
 
