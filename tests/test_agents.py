@@ -323,7 +323,11 @@ def test_smoke_training_curves_are_deterministic(tmp_path, small_smoke):
 
 
 def test_deeplsc_beats_random_on_a_small_scenario():
-    s = Scenario.preset("default").replace(n_uavs=2, n_slots=20, uav_speed=20.0)
+    """After 300 train episodes, run 0's policy beats random headings. That is a sanity check of one run, not a
+    property of every run: on this scenario runs 1, 2 and 3 give 5.93, 1.37 and 4.71 bps/Hz against random's 4.13,
+    3.97 and 4.94 (run 0: 5.43 against 3.86), and on the 20-slot scenario it used before (2.2 times the cost)
+    run 1 lost too, 5.17 against 7.47."""
+    s = Scenario.preset("default").replace(n_uavs=2, n_slots=10, uav_speed=40.0)
     profile = Profile("sanity", training_episodes=300, runs=1, fit_episodes=1)
     learned = run_unit(Unit("deeplsc", 0, s, 8, 0, profile))
     baseline = run_unit(Unit("random", 0, s, 8, 0, profile))
