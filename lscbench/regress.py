@@ -75,9 +75,12 @@ def tolerance_kind(method: str) -> str:
     through IPOPT; else ``deterministic``.
 
     harness §5 holds every deterministic method to 1e-6 relative, which IPOPT's solutions do not keep across CPUs:
-    ``sca`` on small-smoke moved by 1.1e-4 relative between the machine that made the reference and an AMD EPYC
-    (Zen 1, AVX2) while every other deterministic method kept 1e-6. So the NLP's methods get tolerances of their
-    own, and the rest stay at the spec's 1e-6."""
+    ``sca`` on small-smoke moved by 1.1e-4 relative between the machine that made the reference (an Intel Xeon)
+    and an AMD EPYC Zen 1, and by 1.3e-3 on an EPYC Zen 3 (256.84 against 257.18), while every other deterministic
+    method kept 1e-6: a rounding difference changes which IPOPT step a round keeps, and the rounds stop at a
+    relative gain of 1e-3, so the search's end point is defined only to a few times that. So the NLP's methods get
+    tolerances of their own (the reference file holds 5e-3 on sum-rates, none on feasibility), and the rest stay
+    at the spec's 1e-6."""
     registered = methods.get(method)
     return "learning" if registered.learning else "nlp" if registered.nlp else "deterministic"
 
