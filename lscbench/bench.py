@@ -1,4 +1,5 @@
-"""``python -m lscbench.bench env|solvers|engine|train|jobs``: speed benchmarks and the engine's certification.
+"""``python -m lscbench.bench env|solvers|engine|train|jobs|oracle``: speed benchmarks, the engine's certification
+and the oracle's standing over the committed results.
 
 They print their figures and the machine they ran on.
 
@@ -22,7 +23,7 @@ import pandas as pd
 from lscbench.env import BatchEnv, LSCEnv
 from lscbench.episodes import make_episodes
 from lscbench.harness.results import UNITS, machine
-from lscbench.model.scenario import Scenario
+from lscbench.model.scenario import ConfigError, Scenario
 
 
 def _best_time(fn, repeats: int) -> float:
@@ -329,9 +330,76 @@ def unit_seconds(out: Path, episodes: pd.DataFrame) -> dict[str, float]:
     return dict(sorted(seconds.items()))
 
 
+ORACLE = "sca"
+# methods.md §3: no method beats the oracle by more than 0.1 % on an episode where both are feasible.
+LEAD_ALLOWED = 1e-3
+
+
+def stored_episodes(root: Path) -> pd.DataFrame:
+    """The episode rows of every unit stored under ``root`` (``<folder>/units/<unit>/episodes.parquet`` at any
+    depth), with ``folder`` (the results folder, relative to ``root``) and the scenario's M
+    and T (``n_uavs``, ``n_slots``, read from the unit's slots)."""
+    frames = []
+    for path in sorted(root.rglob(f"{UNITS}/*/episodes.parquet")):
+        rows = pd.read_parquet(path)
+        if not len(rows):
+            continue
+        slots = pd.read_parquet(path.with_name("slots.parquet"))
+        n_uavs = sum(1 for column in slots.columns if column.startswith("u") and column.endswith("_x"))
+        frames.append(rows.assign(folder=str(path.parents[2].relative_to(root)), n_uavs=n_uavs,
+                                  n_slots=int(slots["slot"].max())))
+    if not frames:
+        raise ConfigError(f"--results: {root} holds no stored units ({UNITS}/*/episodes.parquet)")
+    return pd.concat(frames, ignore_index=True)
+
+
+def oracle_leads(episodes: pd.DataFrame, oracle: str = ORACLE) -> pd.DataFrame:
+    """Every feasible record of another method beside the oracle's feasible record of the same episode in the
+    same results folder (folder, scenario and episode hash), with ``oracle_sum_rate`` and ``lead`` =
+    R / R_oracle − 1: one row per paired record. Records are paired within a folder because a folder's rows carry
+    no profile: the same scenario's learners at two profiles live in two folders, each beside its own oracle."""
+    feasible = episodes[episodes["feasible"]]
+    keys = ["folder", "scenario_hash", "episode_hash"]
+    reference = (feasible[feasible["method"] == oracle].drop_duplicates(keys)
+                 [[*keys, "sum_rate"]].rename(columns={"sum_rate": "oracle_sum_rate"}))
+    paired = feasible[feasible["method"] != oracle].merge(reference, on=keys)
+    return paired.assign(lead=paired["sum_rate"] / paired["oracle_sum_rate"] - 1.0)
+
+
+def bench_oracle(root: Path, oracle: str = ORACLE) -> list[str]:
+    """The oracle's time per episode in each results folder, then, over the episodes where a method and the
+    oracle are both feasible, each method's largest lead over the oracle, and the largest of all."""
+    episodes = stored_episodes(root)
+    lines = [f"results under {root}: {episodes['folder'].nunique()} folders, {len(episodes)} episode records"]
+    planned = episodes[episodes["method"] == oracle]
+    if not len(planned):
+        raise ConfigError(f"--results: {root} holds no records of the oracle {oracle}")
+    lines.append(f"{oracle} wall_s per episode (planning and scoring):")
+    for (folder, m, t), rows in planned.groupby(["folder", "n_uavs", "n_slots"]):
+        seconds = rows["wall_s"]
+        lines.append(f"  {folder:<22} M={m} T={t}: median {seconds.median():6.1f} s, max {seconds.max():6.1f} s "
+                     f"over {len(rows)} episodes, feasible in {rows['feasible'].mean():.0%}")
+    leads = oracle_leads(episodes, oracle)
+    lines.append(f"leads over {oracle} on episodes where both are feasible (allowed: {LEAD_ALLOWED:.1%}):")
+    for method, rows in leads.groupby("method"):
+        top = rows.loc[rows["lead"].idxmax()]
+        lines.append(f"  {method:<24} {len(rows):4d} paired, {int((rows['lead'] > LEAD_ALLOWED).sum()):3d} above, "
+                     f"mean {rows['lead'].mean():+7.2%}, largest {top['lead']:+7.2%} ({top['folder']} "
+                     f"M={top['n_uavs']} T={top['n_slots']}, eval episode {top['episode']}, run {top['run']})")
+    if len(leads):
+        top = leads.loc[leads["lead"].idxmax()]
+        lines.append(f"largest lead over {oracle}: {top['lead']:+.2%} by {top['method']} on {top['folder']} "
+                     f"(scenario {top['scenario_hash']}, M={top['n_uavs']}, T={top['n_slots']}), eval episode "
+                     f"{top['episode']} run {top['run']}: {top['sum_rate']:.2f} against {top['oracle_sum_rate']:.2f}")
+    else:
+        lines.append(f"no episode where another method and {oracle} are both feasible")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lscbench.bench", description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["env", "solvers", "engine", "train", "jobs"], help="which benchmark")
+    parser.add_argument("what", choices=["env", "solvers", "engine", "train", "jobs", "oracle"],
+                        help="which benchmark")
     parser.add_argument("--scenario", default="default")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a field")
     parser.add_argument("--repeats", type=int, default=3, help="env: best of this many timings")
@@ -344,6 +412,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="train: deeplsc (per-episode timings) or an APG method (one whole fit)")
     parser.add_argument("--profile", default="quick", help="train: the budget of an APG method's fit")
     parser.add_argument("--eval-episodes", type=int, default=2, help="jobs: eval episodes of the comparison")
+    parser.add_argument("--results", type=Path, default=Path("benchmarks/results"),
+                        help="oracle: the folder whose stored units are read, at any depth")
     args = parser.parse_args(argv)
     scenario = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
     m = machine()
@@ -360,6 +430,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.what == "jobs":
         scenario_args = ["--scenario", args.scenario, *(f"--set={a}" for a in args.set)]
         for line in bench_jobs(scenario_args, args.eval_episodes):
+            print(line, flush=True)
+        return 0
+    if args.what == "oracle":
+        try:
+            lines = bench_oracle(args.results)
+        except ConfigError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        for line in lines:
             print(line, flush=True)
         return 0
     if args.what == "train":

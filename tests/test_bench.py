@@ -1,0 +1,44 @@
+"""``python -m lscbench.bench oracle``: the oracle's standing over stored units, on hand-made unit folders."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from lscbench import bench
+from lscbench.model.scenario import ConfigError
+
+
+def store_unit(root, folder, method, rows, n_uavs=2, n_slots=3):
+    """A unit folder under ``root/folder/units`` holding episode ``rows`` (episode, sum_rate, feasible, wall_s)
+    and slots with ``n_uavs`` UAVs over slots 0 … ``n_slots``."""
+    unit = root / folder / "units" / f"{method}-unit"
+    unit.mkdir(parents=True)
+    episodes = pd.DataFrame([dict(method=method, run=0, episode=e, episode_hash=f"h{e}", scenario_hash="s",
+                                  sum_rate=rate, feasible=ok, wall_s=wall) for e, rate, ok, wall in rows])
+    episodes.to_parquet(unit / "episodes.parquet")
+    slots = pd.DataFrame({"slot": range(n_slots + 1), **{f"u{m}_{axis}": 0.0 for m in range(n_uavs) for axis in "xy"}})
+    slots.to_parquet(unit / "slots.parquet")
+
+
+def test_leads_pair_feasible_records_of_one_episode_in_one_folder(tmp_path):
+    store_unit(tmp_path, "quick/a", "sca", [(0, 100.0, True, 2.0), (1, 100.0, True, 4.0), (2, 100.0, False, 9.0)])
+    # Episode 1's learner is infeasible and episode 2's oracle is: neither may count, however high its rate.
+    store_unit(tmp_path, "quick/a", "apg", [(0, 103.0, True, 0.1), (1, 500.0, False, 0.1), (2, 500.0, True, 0.1)])
+    # The same scenario and episodes in another folder pair with that folder's oracle only.
+    store_unit(tmp_path, "paper/a", "sca", [(0, 200.0, True, 1.0)])
+    store_unit(tmp_path, "paper/a", "apg", [(0, 190.0, True, 0.1)])
+    leads = bench.oracle_leads(bench.stored_episodes(tmp_path)).set_index("folder")
+    assert sorted(leads.index) == ["paper/a", "quick/a"]
+    assert leads.loc["quick/a", "lead"] == pytest.approx(0.03)
+    assert leads.loc["paper/a", "lead"] == pytest.approx(-0.05)
+    lines = bench.bench_oracle(tmp_path)
+    assert lines[-1].startswith("largest lead over sca: +3.00% by apg on quick/a")
+    assert "eval episode 0 run 0: 103.00 against 100.00" in lines[-1]
+    assert any("quick/a" in line and "M=2 T=3: median    4.0 s, max    9.0 s over 3 episodes" in line for line in lines)
+
+
+def test_a_folder_without_units_is_an_error_naming_it(tmp_path):
+    with pytest.raises(ConfigError, match=f"--results: {tmp_path} holds no stored units"):
+        bench.bench_oracle(tmp_path)
+    assert bench.main(["oracle", "--results", str(tmp_path)]) == 2
