@@ -399,6 +399,21 @@ def solve_slots(
                         status=status, iterations=iterations)
 
 
+def refine_slots(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario, W: np.ndarray, lam: float | np.ndarray = 0.0,
+                 max_cycles: int = 5) -> np.ndarray:
+    """Improve the beams W (B, N, M+N) of B slots (Hc (B, N, M), hs (B, N)) by at most ``max_cycles`` SQUAREM
+    cycles of the engine's iteration at λ (scalar or (B,)), without an SNR target, started from W alone: its M
+    beams and first sensing column, which are all the engine uses without a target. For a caller whose channels
+    move a little between calls and who cannot afford ``solve_slots``'s starts each time. The objective never
+    falls below that of W's columns scaled to full power. Returns W (B, N, M+N) in watts."""
+    s = scenario
+    slots = _normalise(np.asarray(Hc, dtype=complex), np.asarray(hs, dtype=complex), s)
+    weight = np.broadcast_to(np.asarray(lam, dtype=float), (len(slots.a),)) / s.snr_min_lin * slots.snr_max
+    V = _unit_power(np.asarray(W, dtype=complex)[..., : s.n_uavs + 1])
+    V, _, _, _ = _squarem(slots, V, weight, max_cycles, tol=1e-10)
+    return np.sqrt(s.p_max_w) * _padded(V, s.n_antennas + s.n_uavs)
+
+
 def _subset(slots: _Slots, mask: np.ndarray) -> _Slots:
     return _Slots(slots.a[mask], slots.e[mask], slots.snr_max[mask], None if slots.goal is None else slots.goal[mask])
 

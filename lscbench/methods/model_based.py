@@ -21,6 +21,7 @@ from lscbench.model.signal import sensing_snr, sum_rate
 from solvers.beams import rzf_beams
 from solvers.direct_flights import direct_flight_paths, direct_flights
 from solvers.engine import solve_slots
+from solvers.episode_ascent import AscentSettings
 from solvers.lambda_fit import EpisodeBeams, beamform, least_slack_lambdas
 
 # Share of train episodes in which a fitted parameter must meet the sensing requirement (methods.md §2–§3).
@@ -222,16 +223,22 @@ class SCADirect(CausalMethod):
 
 @register
 class SCAOracle(OracleMethod):
-    """The oracle: knows the target's path, and alternates per-slot beams at the episode-exact λ (the engine)
-    and a CasADi trajectory step (under those beams and under RZF beams), from straight flights or, where those
-    collide, from a collision-free start, keeping a step only when the episode objective improves; the final
-    beams are polished by SDR/SCA."""
+    """The oracle: knows the target's path. From straight flights (or, where those collide, a collision-free
+    start) and from the episode ascent's answers (``solvers.episode_ascent``: headings by exact gradients through
+    the model, from several starts), whichever scores best, it alternates per-slot beams at the episode-exact λ
+    (the engine) and a CasADi trajectory step (under those beams and under RZF beams), keeping a step only when
+    the episode objective improves; the final beams are polished by SDR/SCA.
+
+    The NLP rounds still add to the ascent's answer (1.5 % and 3.1 % on two measured episodes, polish included):
+    the NLP's speed constraint is ≤ v, so it may slow a UAV down near the GBS, which the ascent's constant-speed
+    headings cannot."""
 
     name = "sca"
     nlp = True
     episodes_per_unit = 1
     max_rounds = 8
     rel_improvement = 1e-3
+    ascent = AscentSettings()
 
     def plan(self, scenario: Scenario, episode: Episodes, rng: np.random.Generator) -> Plan:
         from solvers.sca import polish  # cvxpy and casadi load where a method needs them
@@ -252,7 +259,7 @@ class SCAOracle(OracleMethod):
             best = candidate if best is None or candidate[0] > best[0] else best
             if candidate[0][0]:  # the first collision-free start is where the rounds begin
                 break
-        score, positions, beams = best
+        score, positions, beams = self._ascend(s, episode, target, hs, best, rng)
         for _ in range(self.max_rounds):
             # Beams optimised for the current positions hold the UAVs near them (with fixed beams the rate falls as
             # a UAV leaves its beam), so the NLP also moves under the RZF beams of the same positions, which pull
@@ -283,6 +290,26 @@ class SCAOracle(OracleMethod):
         Hc = uav_channels(positions[:-1], s)
         polished = polish(Hc, hs, beams.W[0], s)
         return Plan(positions, polished.W, solver_status=polished.status)
+
+    def _ascend(self, scenario: Scenario, episode: Episodes, target: np.ndarray, hs: np.ndarray, best, rng):
+        """The better of ``best`` (score, positions, beams) and the episode ascent's answers from its heading
+        starts, each answer's beams refitted with the least slack; the ascent prices sensing at ``best``'s λ."""
+        from solvers.episode_ascent import ascend, heading_starts
+
+        s = scenario
+        score, positions, beams = best
+        start, end = episode.uav_start[0], episode.uav_end[0]
+        starts = heading_starts(start, end, s.gbs_xy, s.n_slots, self.ascent, rng)
+        found = [p for p in ascend(s, start, end, target, hs, float(beams.lam[0]), starts, self.ascent)[0]
+                 if p is not None]
+        if not found:
+            return best
+        refits = self._beams(np.stack(found), hs, s, hint=np.full(len(found), beams.lam[0]))
+        for i, path in enumerate(found):
+            candidate = (self._score(path, refits.W[i], target, hs, s), path, refits.select([i]))
+            if candidate[0] > score:
+                score, positions, beams = candidate
+        return score, positions, beams
 
     @staticmethod
     def _beams(positions: np.ndarray, hs: np.ndarray, scenario: Scenario, hint=None) -> EpisodeBeams:

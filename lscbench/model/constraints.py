@@ -74,6 +74,14 @@ def collision_violations(positions, altitude: float, target, d_min: float):
             + xp.sum(xp.astype(to_target < limit, xp.int64), axis=-1))
 
 
+def closeness(positions, altitude: float, target, d_min: float):
+    """d²/D_min² of the unordered UAV pairs, then of each UAV to the target (the pairs of ``collision_violations``,
+    in that order): (..., M, 2) and (..., 3) → (..., M(M−1)/2 + M); below 1 is a violation."""
+    xp = namespace(positions, target)
+    pairs, to_target = _squared_separations(positions, altitude, target)
+    return xp.concat([pairs, to_target], axis=-1) / d_min**2
+
+
 def collision_surrogate(positions, altitude: float, target, d_min: float, sharpness: float = 10.0):
     """A smooth stand-in for ``collision_violations`` that learners differentiate (methods.md §9): → (...).
 
@@ -82,9 +90,7 @@ def collision_surrogate(positions, altitude: float, target, d_min: float, sharpn
     Never used to score; the harness counts ``collision_violations``.
     """
     xp = namespace(positions, target)
-    pairs, to_target = _squared_separations(positions, altitude, target)
-    closeness = xp.concat([pairs, to_target], axis=-1) / d_min**2
-    z = sharpness * (1.0 - closeness)
+    z = sharpness * (1.0 - closeness(positions, altitude, target, d_min))
     softplus = xp.clip(z, min=0.0) + xp.log1p(xp.exp(-xp.abs(z)))
     return xp.sum(softplus, axis=-1) / sharpness
 
