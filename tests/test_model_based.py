@@ -82,10 +82,11 @@ def test_zf_direct_senses_in_the_null_space_of_the_uavs():
     assert np.all(snr > 0)
 
 
-def test_oracle_avoids_a_target_that_crosses_the_straight_flights():
+def test_oracle_avoids_a_target_on_the_straight_flights_and_beats_a_known_feasible_plan():
     from lscbench.model.constraints import collision_violations
     from lscbench.harness.evaluate import score_trajectory
     from lscbench.methods.model_based import SCAOracle
+    from lscbench.model.channel import channel_vector
     from lscbench.model.mobility import straight_flight_path
 
     # The target hovers at the UAVs' altitude on their straight path.
@@ -97,9 +98,21 @@ def test_oracle_avoids_a_target_that_crosses_the_straight_flights():
     for i in range(2):
         straight = straight_flight_path(episodes.uav_start[i], episodes.uav_end[i], s.n_slots, s.uav_speed)
         assert collision_violations(straight, s.uav_altitude, episodes.target[i], s.d_min).sum() > 0
+        # A known feasible plan: each UAV at uniform speed along its start–end line, bent 20 m away from the
+        # other by a half sine (the upper one up, the lower one down: at most v per slot, clear of the target),
+        # with the least-slack engine beams.
+        start, end = episodes.uav_start[i], episodes.uav_end[i]
+        share = np.linspace(0.0, 1.0, s.n_slots + 1)[:, None, None]
+        side = np.where(start[:, 1] >= start[:, 1].mean(), 1.0, -1.0)[:, None]
+        known = start + share * (end - start) + 20.0 * np.sin(np.pi * share) * side * np.array([0.0, 1.0])
+        hs = channel_vector(episodes.target[i, :-1], s)
+        known_W = SCAOracle._beams(known, hs, s).W[0]
+        known_record, _ = score_trajectory(s, episodes, i, known, known_W)
+        assert known_record["feasible"]
         plan = SCAOracle().plan(s, episodes.select([i]), np.random.default_rng(i))
         record, _ = score_trajectory(s, episodes, i, plan.positions, plan.W)
         assert record["n_collisions"] == 0 and record["feasible"]
+        assert record["sum_rate"] >= known_record["sum_rate"]
 
 
 def test_paper_preset_runs_everything_and_reports_sensing_unmet(tmp_path):
