@@ -101,35 +101,105 @@ def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str
 
 
 ENGINE_LAMBDAS = (0.0, 0.5, 1.0, 2.0)
+ENGINE_MOVED_M = 40.0
+"""The engine is also certified on slots whose UAVs are moved off the straight flights by up to this, m."""
 
 
-def engine_sample(scenario: Scenario, n_slots: int, seed: int = 0):
+def engine_sample(scenario: Scenario, n_slots: int, seed: int = 0, moved_m: float = 0.0):
     """A fixed sample of ``n_slots`` slots from straight flights of train episodes: Hc (n, N, M), hs (n, N), and
-    per-slot SNR targets (n,) drawn uniformly in [5 %, 80 %] of each slot's largest SNR."""
-    from lscbench.episodes import straight_flight_channels
+    per-slot SNR targets (n,) drawn uniformly in [5 %, 80 %] of each slot's largest SNR. With ``moved_m`` every
+    UAV of a picked slot is moved off its straight flight by a uniform draw in a disc of that radius (m), where
+    learners fly."""
+    from lscbench.model.channel import channel_vector, uav_channels
+    from lscbench.model.mobility import straight_flight_path
     from lscbench.model.signal import max_sensing_snr
 
     s = scenario
     rng = np.random.default_rng(seed)
     episodes = make_episodes(s, max(1, -(-n_slots // 4)), seed=seed, split="train")
-    Hc, hs = straight_flight_channels(s, episodes)
+    positions = straight_flight_path(episodes.uav_start, episodes.uav_end, s.n_slots, s.uav_speed)
     picks = [(i, t) for i in range(len(episodes)) for t in rng.choice(s.n_slots, 4, replace=False)][:n_slots]
-    Hc = np.array([Hc[i, t] for i, t in picks])
-    hs = np.array([hs[i, t] for i, t in picks])
+    u = np.array([positions[i, t] for i, t in picks])
+    if moved_m:
+        radius = moved_m * np.sqrt(rng.uniform(size=u.shape[:-1]))
+        angle = rng.uniform(-np.pi, np.pi, size=u.shape[:-1])
+        u = u + radius[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    Hc = uav_channels(u, s)
+    hs = channel_vector(np.array([episodes.target[i, t] for i, t in picks]), s)
     targets = rng.uniform(0.05, 0.8, len(picks)) * max_sensing_snr(hs, s.p_max_w, s.noise_gbs_w, s.sensing_gain_lin)
     return Hc, hs, targets
 
 
-def bench_engine(scenario: Scenario, n_slots: int) -> list[str]:
-    """Certify the fast engine against SDR/SCA (methods.md §3) on ``n_slots`` train slots at each λ of
-    ``ENGINE_LAMBDAS`` and with per-slot SNR targets at λ = 0: the ratio engine/SCA of the per-slot objective,
-    who wins by more than 0.1 %, the time per slot of each, and, where SCA loses, whether more SCA iterations or
-    an SCA start at the engine's point close the gap."""
+GRADIENT_STARTS = 16
+GRADIENT_STEPS = 1500
+GRADIENT_LR = 0.03
+
+
+def gradient_check(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario, lam: float, starts: int = GRADIENT_STARTS,
+                   steps: int = GRADIENT_STEPS, seed: int = 0) -> np.ndarray:
+    """The best objective R(W) + λ·SNR(W)/Γ_min (B,) that ``starts`` projected Adam ascents per slot reach on B
+    slots (Hc (B, N, M), hs (B, N)): W (N, M+N), every sensing column free, kept at full power by its
+    parametrisation W = √P_max V/‖V‖_F (full power is optimal), from complex Gaussian V drawn from ``seed``.
+    The objective is the model's torch functions, independent of the engine's normalised iteration."""
+    import torch
+
+    from lscbench.model.signal import sensing_snr, sum_rate
+
+    s = scenario
+    generator = torch.Generator().manual_seed(seed)
+    b, n, m = Hc.shape
+    shape = (starts, b, n, m + n)
+    V = torch.complex(torch.randn(shape, generator=generator, dtype=torch.float64),
+                      torch.randn(shape, generator=generator, dtype=torch.float64)).requires_grad_(True)
+    H, h = torch.as_tensor(Hc), torch.as_tensor(hs)
+    optimiser = torch.optim.Adam([V], lr=GRADIENT_LR)
+
+    def objective(V: torch.Tensor) -> torch.Tensor:
+        W = np.sqrt(s.p_max_w) * V / torch.linalg.vector_norm(V, dim=(-2, -1), keepdim=True)
+        return (sum_rate(H, W, s.noise_uav_w)
+                + lam / s.snr_min_lin * sensing_snr(h, W, s.noise_gbs_w, s.sensing_gain_lin))
+
+    best = torch.full((b,), -torch.inf, dtype=torch.float64)
+    for _ in range(steps):
+        value = objective(V)
+        best = torch.maximum(best, value.detach().max(dim=0).values)
+        optimiser.zero_grad()
+        (-value.sum()).backward()
+        optimiser.step()
+    with torch.no_grad():
+        return torch.maximum(best, objective(V).max(dim=0).values).numpy()
+
+
+def bench_gradient_check(scenario: Scenario, n_slots: int, starts: int = GRADIENT_STARTS,
+                         steps: int = GRADIENT_STEPS) -> list[str]:
+    """Per λ of ``ENGINE_LAMBDAS``, on the straight-flight sample and on one moved by ``ENGINE_MOVED_M``, the share of
+    slots where ``gradient_check`` beats the engine by more than 0.1 %, and the worst engine/check ratio."""
+    from solvers.engine import solve_slots
+
+    s = scenario
+    lines = [f"gradient check ({starts} starts x {steps} projected Adam steps per slot) against the engine:"]
+    for label, moved in (("straight", 0.0), (f"moved <= {ENGINE_MOVED_M:g} m", ENGINE_MOVED_M)):
+        Hc, hs, _ = engine_sample(s, n_slots, moved_m=moved)
+        for lam in ENGINE_LAMBDAS:
+            engine = solve_slots(Hc, hs, s, lam=lam).objective
+            check = gradient_check(Hc, hs, s, lam, starts, steps)
+            ratio = engine / check
+            lines.append(f"  {label:<14} lambda {lam:<4}: check beats the engine by > 0.1 % on "
+                         f"{np.mean(ratio < 1 / 1.001):6.1%} of {len(Hc)} slots (target <= 1 %); worst "
+                         f"engine/check {ratio.min():.4f}")
+    return lines
+
+
+def bench_engine(scenario: Scenario, n_slots: int, moved_m: float = 0.0) -> list[str]:
+    """Certify the fast engine against SDR/SCA (methods.md §3) on ``n_slots`` train slots (moved off the straight
+    flights by up to ``moved_m``) at each λ of ``ENGINE_LAMBDAS`` and with per-slot SNR targets at λ = 0: the
+    ratio engine/SCA of the per-slot objective, who wins by more than 0.1 %, the time per slot of each, and, where
+    SCA loses, whether more SCA iterations or an SCA start at the engine's point close the gap."""
     from solvers.engine import solve_slots
     from solvers.sca import solve_slot
 
     s = scenario
-    Hc, hs, targets = engine_sample(s, n_slots)
+    Hc, hs, targets = engine_sample(s, n_slots, moved_m=moved_m)
     cases = [(lam, None) for lam in ENGINE_LAMBDAS] + [(0.0, targets)]
     solve_slot(Hc[0], hs[0], s)  # compile
     ratios, losses = [], []
@@ -152,9 +222,10 @@ def bench_engine(scenario: Scenario, n_slots: int) -> list[str]:
     ratios = np.array(ratios)
     n = len(ratios)
     q = np.quantile(ratios, [0.0, 0.01, 0.5, 0.99, 1.0])
+    where = f"moved by up to {moved_m:g} m off the straight flights" if moved_m else "on the straight flights"
     lines = [
-        f"slots: {len(Hc)} train slots x ({len(ENGINE_LAMBDAS)} lambdas {list(ENGINE_LAMBDAS)} + per-slot targets) "
-        f"= {n} problems",
+        f"slots: {len(Hc)} train slots {where} x ({len(ENGINE_LAMBDAS)} lambdas {list(ENGINE_LAMBDAS)} + per-slot "
+        f"targets) = {n} problems",
         "engine/SCA objective: min {:.4f}, 1 % {:.4f}, median {:.6f}, 99 % {:.4f}, max {:.4f}".format(*q),
         f"engine wins by > 0.1 %: {np.mean(ratios > 1.001):.1%} of problems; SCA wins by > 0.1 %: "
         f"{np.mean(ratios < 1 / 1.001):.1%}; within 0.1 % or better: {np.mean(ratios >= 1 / 1.001):.1%}"
@@ -424,7 +495,10 @@ def main(argv: list[str] | None = None) -> int:
             print(line, flush=True)
         return 0
     if args.what == "engine":
-        for line in bench_engine(scenario, args.engine_slots):
+        for moved_m in (0.0, ENGINE_MOVED_M):
+            for line in bench_engine(scenario, args.engine_slots, moved_m):
+                print(line, flush=True)
+        for line in bench_gradient_check(scenario, args.engine_slots):
             print(line, flush=True)
         return 0
     if args.what == "jobs":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -42,3 +43,19 @@ def test_a_folder_without_units_is_an_error_naming_it(tmp_path):
     with pytest.raises(ConfigError, match=f"--results: {tmp_path} holds no stored units"):
         bench.bench_oracle(tmp_path)
     assert bench.main(["oracle", "--results", str(tmp_path)]) == 2
+
+
+def test_the_gradient_check_reaches_single_uav_capacity_and_no_more():
+    """``bench engine``'s independent check: with one UAV and no sensing weight the optimum is MRT at full power,
+    log2(1 + P‖h‖²/σ²); the check must reach it (else it could not catch an engine that misses it) and never
+    exceed it (its objective is the model's)."""
+    from lscbench import Scenario
+    from test_engine import stacked
+    from test_sca import random_slots
+
+    s = Scenario.preset("default").replace(n_uavs=1)
+    Hc, hs = stacked(random_slots(s, 4, seed=3))
+    capacity = np.log2(1 + s.p_max_w * np.sum(np.abs(Hc) ** 2, axis=(-2, -1)) / s.noise_uav_w)
+    check = bench.gradient_check(Hc, hs, s, lam=0.0, starts=4)
+    assert np.all(check <= capacity * (1 + 1e-12))
+    np.testing.assert_allclose(check, capacity, rtol=1e-6)
