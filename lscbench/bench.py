@@ -202,7 +202,7 @@ def bench_engine(scenario: Scenario, n_slots: int, moved_m: float = 0.0) -> list
     Hc, hs, targets = engine_sample(s, n_slots, moved_m=moved_m)
     cases = [(lam, None) for lam in ENGINE_LAMBDAS] + [(0.0, targets)]
     solve_slot(Hc[0], hs[0], s)  # compile
-    ratios, losses = [], []
+    ratios, losses, failed = [], [], []
     engine_s, sca_s = {"lambda": 0.0, "target": 0.0}, {"lambda": 0.0, "target": 0.0}
     for lam, target in cases:
         kind = "lambda" if target is None else "target"
@@ -216,11 +216,14 @@ def bench_engine(scenario: Scenario, n_slots: int, moved_m: float = 0.0) -> list
             sca_s[kind] += time.perf_counter() - tic
             if goal is not None and fast.snr[b] < goal * (1 - 1e-9):
                 raise AssertionError(f"the engine missed the SNR target of slot {b}")
+            if not ref.objective > 0:  # SDR/SCA failed here (its W is then a fallback): no ratio to take
+                failed.append(ref.status)
+                continue
             ratios.append(fast.objective[b] / ref.objective)
             if fast.objective[b] > ref.objective * 1.001:
                 losses.append((b, lam, goal, ref.objective, fast))
     ratios = np.array(ratios)
-    n = len(ratios)
+    n = len(ratios) + len(failed)
     q = np.quantile(ratios, [0.0, 0.01, 0.5, 0.99, 1.0])
     where = f"moved by up to {moved_m:g} m off the straight flights" if moved_m else "on the straight flights"
     lines = [
@@ -231,6 +234,9 @@ def bench_engine(scenario: Scenario, n_slots: int, moved_m: float = 0.0) -> list
         f"{np.mean(ratios < 1 / 1.001):.1%}; within 0.1 % or better: {np.mean(ratios >= 1 / 1.001):.1%}"
         "   (target >= 99 %)",
     ]
+    if failed:
+        lines.append(f"SDR/SCA failed on {len(failed)} problems (status {', '.join(sorted(set(failed)))}), left out "
+                     "of the ratios")
     counts = {"lambda": len(ENGINE_LAMBDAS) * len(Hc), "target": len(Hc)}
     for kind, label in (("lambda", "lambda problems"), ("target", "target problems")):
         lines.append(f"per slot, {label}: engine {1e3 * engine_s[kind] / counts[kind]:.2f} ms (batched), SCA "
