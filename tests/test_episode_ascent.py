@@ -10,6 +10,7 @@ from lscbench.model.signal import sensing_snr, sum_rate
 from solvers.engine import refine_slots, solve_slots
 from solvers.episode_ascent import AscentSettings, ascend, heading_starts
 from test_engine import stacked
+from test_model_based import hovering_target_scenario
 from test_sca import random_slots, small_scenario
 
 
@@ -56,11 +57,7 @@ def test_ascent_plans_keep_every_rule_and_beat_their_straight_start():
 
 
 def test_ascent_steers_around_a_target_on_the_straight_flights():
-    # The target hovers at the UAVs' altitude on their straight path (as in test_model_based).
-    s = Scenario.preset("default").replace(
-        n_slots=12, n_uavs=2, n_antennas=4, uav_start_box=((-130.0, -120.0), (85.0, 95.0)),
-        uav_end_box=((-40.0, -30.0), (85.0, 95.0)), target_start=(-80.0, 90.0, 80.0), target_speed=0.5,
-        target_elevation0=0.0, gm_mean_elevation=0.0, gm_std_elevation=0.0)
+    s = hovering_target_scenario()
     episode = make_episodes(s, 1, seed=0)
     straight = straight_flight_path(episode.uav_start[0], episode.uav_end[0], s.n_slots, s.uav_speed)
     assert collision_violations(straight, s.uav_altitude, episode.target[0], s.d_min).sum() > 0

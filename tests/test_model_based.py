@@ -82,6 +82,14 @@ def test_zf_direct_senses_in_the_null_space_of_the_uavs():
     assert np.all(snr > 0)
 
 
+def hovering_target_scenario() -> Scenario:
+    """Two UAVs on 12 slots whose straight flights pass a target hovering at their altitude."""
+    return Scenario.preset("default").replace(
+        n_slots=12, n_uavs=2, n_antennas=4, uav_start_box=((-130.0, -120.0), (85.0, 95.0)),
+        uav_end_box=((-40.0, -30.0), (85.0, 95.0)), target_start=(-80.0, 90.0, 80.0), target_speed=0.5,
+        target_elevation0=0.0, gm_mean_elevation=0.0, gm_std_elevation=0.0)
+
+
 def test_oracle_avoids_a_target_on_the_straight_flights_and_beats_a_known_feasible_plan():
     from lscbench.model.constraints import collision_violations
     from lscbench.harness.evaluate import score_trajectory
@@ -89,11 +97,7 @@ def test_oracle_avoids_a_target_on_the_straight_flights_and_beats_a_known_feasib
     from lscbench.model.channel import channel_vector
     from lscbench.model.mobility import straight_flight_path
 
-    # The target hovers at the UAVs' altitude on their straight path.
-    s = Scenario.preset("default").replace(
-        n_slots=12, n_uavs=2, n_antennas=4, uav_start_box=((-130.0, -120.0), (85.0, 95.0)),
-        uav_end_box=((-40.0, -30.0), (85.0, 95.0)), target_start=(-80.0, 90.0, 80.0), target_speed=0.5,
-        target_elevation0=0.0, gm_mean_elevation=0.0, gm_std_elevation=0.0)
+    s = hovering_target_scenario()
     episodes = make_episodes(s, 2, seed=0)
     for i in range(2):
         straight = straight_flight_path(episodes.uav_start[i], episodes.uav_end[i], s.n_slots, s.uav_speed)
