@@ -89,6 +89,9 @@ def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str
         "   (target <= 30 ms, CVXPY < solver)",
         f"SCA slot (median): {1e3 * np.median(per_slot):.0f} ms",
     ]
+    import torch
+
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)])  # a process's first optimiser imports torch._dynamo
     oracle, walls = SCAOracle(), []
     for i in range(n_episodes):
         tic = time.perf_counter()
@@ -96,7 +99,7 @@ def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str
         walls.append(time.perf_counter() - tic)
     if walls:
         lines.append(f"sca episode (median of {n_episodes}, T={s.n_slots}): {np.median(walls):.1f} s"
-                     "   (target <= 15 s)")
+                     "   (target <= 5 s)")
     return lines
 
 
