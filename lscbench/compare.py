@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from lscbench import methods
 from lscbench.harness.evaluate import Unit, UnitResult
-from lscbench.harness.executors import Progress, ray_session, run_local, run_ray
+from lscbench.harness.executors import Progress, longest_first, ray_session, run_local, run_ray
 from lscbench.profiles import PROFILES, get_profile
 from lscbench.harness.results import (
     TABLES,
@@ -263,8 +263,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     units = comparison.units
-    # Whole units first, episode blocks last, so that the small blocks fill the workers' gaps at the end.
-    todo = sorted((u for u in units if not (args.resume and finished(out, u))), key=lambda u: u.block is not None)
+    todo = longest_first([u for u in units if not (args.resume and finished(out, u))])
 
     with contextlib.ExitStack() as stack:
         if args.executor == "ray" and todo:

@@ -8,7 +8,7 @@ import pytest
 
 from lscbench import Scenario, compare, make_episodes, methods
 from lscbench.harness.evaluate import Unit, run_unit, score_trajectory
-from lscbench.harness.executors import Progress, run_local
+from lscbench.harness.executors import Progress, estimated_seconds, longest_first, run_local
 from lscbench.methods.base import CausalMethod, Decision
 from lscbench.profiles import PROFILES
 
@@ -230,3 +230,18 @@ def test_cuda_without_a_gpu_is_refused_before_any_work(tmp_path, monkeypatch, ca
     assert compare.main(["--methods", method, "--device", "cuda", "--out", str(tmp_path / "x")]) == 2
     assert capsys.readouterr().err.startswith("error: --device: cuda was asked for")
     assert not (tmp_path / "x").exists()
+
+
+def test_units_are_submitted_longest_first_by_the_static_estimate():
+    s, smoke = Scenario.preset("default"), PROFILES["smoke"]
+    units = [Unit("random", 0, s, 2, 0, smoke), Unit("deeplsc", 0, s, 2, 0, smoke), Unit("ac2", 0, s, 2, 0, smoke),
+             Unit("sca", 0, s, 2, 0, smoke, block=(0, 1)), Unit("sca", 0, s, 2, 0, smoke, block=(1, 2))]
+    order = longest_first(units)
+    assert sorted(u.label for u in order) == sorted(u.label for u in units)
+    estimates = [estimated_seconds(u) for u in order]
+    assert estimates == sorted(estimates, reverse=True)
+    assert [u.label for u in order[:2]] == [units[3].label, units[4].label]  # the oracle's blocks, in plan order
+    assert order.index(units[1]) < order.index(units[2])  # equal estimates keep their plan order
+    assert order[-1] is units[0]
+    longer = Unit("random", 0, s.replace(n_slots=2 * s.n_slots), 2, 0, smoke)
+    assert estimated_seconds(longer) == pytest.approx(2 * estimated_seconds(units[0]))

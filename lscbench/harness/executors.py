@@ -17,8 +17,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
+from lscbench import methods
 from lscbench.harness.evaluate import Unit, UnitResult, crashed_unit, run_unit
-from lscbench.model.scenario import ConfigError
+from lscbench.model.scenario import ConfigError, Scenario
 
 
 @dataclass(frozen=True)
@@ -27,6 +28,26 @@ class Progress:
 
     on_episode: Callable[[], None] = lambda: None
     on_training: Callable[[Unit, dict[str, Any]], None] = lambda unit, record: None
+
+
+def estimated_seconds(unit: Unit) -> float:
+    """A unit's seconds on one core by the static cost model that orders submissions (harness §3): its fit
+    (``fit_seconds_per_episode`` per training record of a learner at the profile's budget, or per fit episode of
+    a λ or share fit) plus ``eval_seconds_per_episode`` per eval episode it plays, scaled by the scenario's
+    N·M·T against the default preset's. Only the order matters, so the method's constants are rounded
+    measurements of the committed `quick` units."""
+    method, profile, s = methods.get(unit.method), unit.profile, unit.scenario
+    fits = method.training_records(profile.training_episodes) if method.learning else profile.fit_episodes
+    first, stop = unit.episode_range
+    base = Scenario.preset("default")
+    size = (s.n_antennas * s.n_uavs * s.n_slots) / (base.n_antennas * base.n_uavs * base.n_slots)
+    return size * (fits * method.fit_seconds_per_episode + (stop - first) * method.eval_seconds_per_episode)
+
+
+def longest_first(units: list[Unit]) -> list[Unit]:
+    """``units`` in decreasing ``estimated_seconds`` (ties in their given order), so that the short ones fill the
+    workers' gaps at the end."""
+    return sorted(units, key=estimated_seconds, reverse=True)
 
 
 # The fields of a training record that travel to the progress display.

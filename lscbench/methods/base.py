@@ -108,6 +108,11 @@ class Method:
     safety: ClassVar[bool] = False
     """Whether the harness flies the method's headings through the safety layer (methods.md §9): a
     ``<name>-safe`` method, made by ``lscbench.methods.safe``."""
+    fit_seconds_per_episode: ClassVar[float] = 0.0
+    """Scheduling estimate (harness §3): seconds of ``fit`` per training record (a learner) or per fit episode
+    (a λ or share fit), on one core at the default preset's size; only the order of units depends on it."""
+    eval_seconds_per_episode: ClassVar[float] = 1.0
+    """Scheduling estimate: seconds to play and score one eval episode, as above."""
     episodes_per_unit: ClassVar[int | None] = None
     """Set by a method with nothing to fit whose episodes are slow: the harness then splits its eval episodes into
     units of this many, so that workers overlap them (harness §3)."""

@@ -35,6 +35,7 @@ class LearningMethod(CausalMethod):
     """A scheme of the learning core; subclasses only name their ``SCHEMES`` entry."""
 
     learning = True
+    fit_seconds_per_episode = 1.0  # committed quick units: 0.05 (ac2) to 4 (deeplsc-cne) s per training record
 
     def __init__(self) -> None:
         self.agent: Agent | None = None

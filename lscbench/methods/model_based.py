@@ -116,6 +116,8 @@ class ZFDirect(CausalMethod):
     """Direct flights, RZF beams, and a matched sensing beam with a fixed power share ρ fitted on train."""
 
     name = "zf-direct"
+    fit_seconds_per_episode = 0.45
+    eval_seconds_per_episode = 3.5
     chooses_headings = False
 
     def __init__(self) -> None:
@@ -205,6 +207,8 @@ class SCADirect(CausalMethod):
 
     name = "sca-direct"
     chooses_headings = False
+    fit_seconds_per_episode = 2.2
+    eval_seconds_per_episode = 12.6
 
     def __init__(self) -> None:
         self.lam = 0.0
@@ -236,6 +240,7 @@ class SCAOracle(OracleMethod):
     name = "sca"
     nlp = True
     episodes_per_unit = 1
+    eval_seconds_per_episode = 30.0
     max_rounds = 8
     rel_improvement = 1e-3
     ascent = AscentSettings()

@@ -79,6 +79,7 @@ class SB3Method(CausalMethod):
     """One SB3 learner on one formulation; subclasses set ``learner`` and ``shaped``."""
 
     learning = True
+    fit_seconds_per_episode = 0.4  # committed quick units: 0.04 (PPO) to 0.66 (SAC) s per training record
     learner: Learner
     shaped: bool = False
 
