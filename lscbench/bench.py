@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 
 from lscbench.env import BatchEnv, LSCEnv
 from lscbench.episodes import make_episodes
@@ -424,10 +425,11 @@ def stored_episodes(root: Path) -> pd.DataFrame:
         rows = pd.read_parquet(path)
         if not len(rows):
             continue
-        slots = pd.read_parquet(path.with_name("slots.parquet"))
-        n_uavs = sum(1 for column in slots.columns if column.startswith("u") and column.endswith("_x"))
+        slots = path.with_name("slots.parquet")
+        columns = pq.read_schema(slots).names
+        n_uavs = sum(1 for column in columns if column.startswith("u") and column.endswith("_x"))
         frames.append(rows.assign(folder=str(path.parents[2].relative_to(root)), n_uavs=n_uavs,
-                                  n_slots=int(slots["slot"].max())))
+                                  n_slots=int(pd.read_parquet(slots, columns=["slot"])["slot"].max())))
     if not frames:
         raise ConfigError(f"--results: {root} holds no stored units ({UNITS}/*/episodes.parquet)")
     return pd.concat(frames, ignore_index=True)

@@ -6,6 +6,7 @@ Each yields a unit's result as soon as it finishes; the caller stores it. Every 
 
 from __future__ import annotations
 
+import functools
 import multiprocessing as mp
 import os
 import queue
@@ -32,16 +33,22 @@ class Progress:
 
 def estimated_seconds(unit: Unit) -> float:
     """A unit's seconds on one core by the static cost model that orders submissions (harness §3): its fit
-    (``fit_seconds_per_episode`` per training record of a learner at the profile's budget, or per fit episode of
-    a λ or share fit) plus ``eval_seconds_per_episode`` per eval episode it plays, scaled by the scenario's
-    N·M·T against the default preset's. Only the order matters, so the method's constants are rounded
-    measurements of the committed `quick` units."""
-    method, profile, s = methods.get(unit.method), unit.profile, unit.scenario
-    fits = method.training_records(profile.training_episodes) if method.learning else profile.fit_episodes
+    (``fit_seconds_per_episode`` per episode of the method's ``fit_work`` at the unit's profile) plus
+    ``eval_seconds_per_episode`` per eval episode it plays, scaled by the scenario's N·M·T against the default
+    preset's. Only the order matters, so the method's constants are rounded measurements of the committed
+    `quick` units."""
+    method, s = methods.get(unit.method), unit.scenario
     first, stop = unit.episode_range
+    size = s.n_antennas * s.n_uavs * s.n_slots / _default_size()
+    return size * (method.fit_work(unit.profile) * method.fit_seconds_per_episode
+                   + (stop - first) * method.eval_seconds_per_episode)
+
+
+@functools.cache
+def _default_size() -> int:
+    """N·M·T of the default preset, the size the methods' cost constants were measured at."""
     base = Scenario.preset("default")
-    size = (s.n_antennas * s.n_uavs * s.n_slots) / (base.n_antennas * base.n_uavs * base.n_slots)
-    return size * (fits * method.fit_seconds_per_episode + (stop - first) * method.eval_seconds_per_episode)
+    return base.n_antennas * base.n_uavs * base.n_slots
 
 
 def longest_first(units: list[Unit]) -> list[Unit]:

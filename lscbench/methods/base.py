@@ -16,6 +16,7 @@ import numpy as np
 
 from lscbench.episodes import Episodes
 from lscbench.model.scenario import Scenario
+from lscbench.profiles import Profile
 
 
 @dataclass(frozen=True)
@@ -109,8 +110,8 @@ class Method:
     """Whether the harness flies the method's headings through the safety layer (methods.md §9): a
     ``<name>-safe`` method, made by ``lscbench.methods.safe``."""
     fit_seconds_per_episode: ClassVar[float] = 0.0
-    """Scheduling estimate (harness §3): seconds of ``fit`` per training record (a learner) or per fit episode
-    (a λ or share fit), on one core at the default preset's size; only the order of units depends on it."""
+    """Scheduling estimate (harness §3): seconds of ``fit`` per episode that ``fit_work`` counts, on one core at
+    the default preset's size; only the order of units depends on it."""
     eval_seconds_per_episode: ClassVar[float] = 1.0
     """Scheduling estimate: seconds to play and score one eval episode, as above."""
     episodes_per_unit: ClassVar[int | None] = None
@@ -126,6 +127,11 @@ class Method:
         and run: values read from a committed file (a tuned configuration). Part of a unit's identity, so that
         ``--resume`` never keeps a unit made under other settings; none by default."""
         return {}
+
+    def fit_work(self, profile: Profile) -> int:
+        """The episodes ``fit`` works through at ``profile``, which ``fit_seconds_per_episode`` prices: the
+        profile's fit episodes (the λ fits); a learner counts its training records."""
+        return profile.fit_episodes
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         """Prepare on the train split; returns one training record per training episode (none by default)."""

@@ -20,6 +20,7 @@ from lscbench.methods.model_based import EngineBeams, fit_lambda, fit_train_lamb
 from lscbench.methods.registry import register
 from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.scenario import Scenario
+from lscbench.profiles import Profile
 from solvers.engine import solve_slots
 
 if TYPE_CHECKING:
@@ -52,6 +53,9 @@ class LearningMethod(CausalMethod):
         """How many training records ``fit`` reports: one per train episode, or one per APG gradient step."""
         config = self.config().for_train_episodes(training_episodes)
         return config.gradient_steps if config.algorithm == "apg" else training_episodes
+
+    def fit_work(self, profile: Profile) -> int:
+        return self.training_records(profile.training_episodes)
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         return self.train(scenario, context)

@@ -17,6 +17,7 @@ from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.constraints import collision_violations, sensing_met, speed_met
 from lscbench.model.mobility import straight_flight_path
 from lscbench.model.scenario import Scenario
+from lscbench.profiles import Profile
 from lscbench.model.signal import sensing_snr, sum_rate
 from solvers.beams import rzf_beams
 from solvers.direct_flights import direct_flight_paths, direct_flights
@@ -116,12 +117,15 @@ class ZFDirect(CausalMethod):
     """Direct flights, RZF beams, and a matched sensing beam with a fixed power share ρ fitted on train."""
 
     name = "zf-direct"
-    fit_seconds_per_episode = 0.45
+    fit_seconds_per_episode = 0.06
     eval_seconds_per_episode = 3.5
     chooses_headings = False
 
     def __init__(self) -> None:
         self.share = 0.0
+
+    def fit_work(self, profile: Profile) -> int:
+        return profile.training_episodes  # the share is fitted on every training episode's direct flights
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         s = scenario

@@ -27,6 +27,7 @@ from lscbench.episodes import make_episodes
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
 from lscbench.methods.registry import register
 from lscbench.model.scenario import ConfigError, Scenario
+from lscbench.profiles import Profile
 
 EXTRA = "rl"
 
@@ -94,6 +95,9 @@ class SB3Method(CausalMethod):
 
     def training_records(self, training_episodes: int) -> int:
         return training_episodes
+
+    def fit_work(self, profile: Profile) -> int:
+        return self.training_records(profile.training_episodes)
 
     def make_env(self, scenario: Scenario, episodes, on_episode):
         """The training env: ``LSCEnv`` over ``episodes`` in order, wrapped as the formulation says, recording
