@@ -9,8 +9,12 @@ bound too (a minorise–maximise step). The surrogate's maximiser under the powe
 w_k = (A + μI)⁻¹ b_k, with μ ≥ 0 found by Newton's method on the secular equation 1/‖W(μ)‖ = 1/√P (Moré and
 Sorensen, 1983), so every iteration costs one N×N eigendecomposition per slot. The true objective never decreases.
 Full power is always optimal (scaling W up raises every SINR and the SNR), so each iterate is scaled to the budget.
-Every slot runs from several starts (RZF with three sensing shares, MRT, and fixed random combinations of the
-channel directions) and keeps the best; SQUAREM extrapolation cuts the iterations about tenfold. A per-slot SNR
+Every slot runs from several starts (RZF with three sensing shares, MRT, fixed random combinations of the
+channel directions, and RZF on each subset of at most two UAVs) and keeps the best; SQUAREM extrapolation cuts the
+iterations about tenfold. The subset starts are there because the rate-optimal beams often serve one or two UAVs
+alone, and an iteration never revives a beam that is zero (its MMSE receiver and weight vanish with it) nor easily
+switches off one that is not, so which UAVs are served is chosen by the starts. All starts run a few cycles, and
+only the best few per slot go on to convergence. A per-slot SNR
 target Γ_b is kept inside every step: the linearised sensing energy, a lower bound of the energy, must reach the
 target, with its multiplier found per step by regula falsi, so every iterate is feasible and the objective still
 never decreases. Those runs start from the starts above and from the unconstrained answers at extra weights on the
@@ -25,6 +29,7 @@ Units inside: beams are normalised to ‖V‖_F = 1 (W = √P_max V) and channel
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +43,16 @@ LN2 = np.log(2.0)
 RZF_SENSING_SHARES = (0.02, 0.3, 0.9)
 MRT_SENSING_SHARE = 0.1
 RANDOM_STARTS = 2
+# RZF starts that serve only a subset of at most this many UAVs, with this share of the budget on the sensing beam.
+SUBSET_MAX_SIZE = 2
+SUBSET_SENSING_SHARE = 0.3
+# Every start runs SCREEN_CYCLES SQUAREM cycles; the SCREEN_KEEP best of each slot then run to convergence. Chosen
+# against `bench engine`'s gradient check on its two 60-slot samples drawn from seeds 0, 1 and 2 (1440 problems
+# over its four λ): the check beat the engine by more than 0.1 % on 0 of them (on 57 before the subset starts and the
+# screening; 3 cycles kept 3 lost 4, 4 cycles lost 3), in 0.78 of the time. On seed 3, held out, it lost 1 of 480
+# (at 0.969; the old engine lost that slot and 2 more).
+SCREEN_CYCLES = 5
+SCREEN_KEEP = 2
 # Extra weights on the sensing energy (bits per unit energy) whose solutions start the search for an SNR target.
 PENALTY_PATH = (3.0, 30.0)
 # Each step of the iteration under an SNR target searches a multiplier, so it stops sooner: on the certification
@@ -115,7 +130,8 @@ def _unit_power(V: np.ndarray) -> np.ndarray:
 
 
 def _starts(Hc: np.ndarray, slots: _Slots, scenario: Scenario, seed: int) -> np.ndarray:
-    """Start points (S, B, N, M+1), each with unit power: RZF and MRT with sensing shares, and random beams.
+    """Start points (S, B, N, M+1), each with unit power: RZF and MRT with sensing shares, random beams, and RZF
+    on every proper subset of at most SUBSET_MAX_SIZE UAVs (the others' beams zero).
 
     The random starts are fixed random combinations of the unit directions conj(h_m)/‖h_m‖ and conj(h_s)/‖h_s‖,
     which span every optimal beam; drawn once per call from ``seed`` and applied to every slot alike, they make
@@ -135,6 +151,13 @@ def _starts(Hc: np.ndarray, slots: _Slots, scenario: Scenario, seed: int) -> np.
     for _ in range(RANDOM_STARTS):
         mix = rng.standard_normal((k, k)) + 1j * rng.standard_normal((k, k))
         starts.append(_unit_power(basis @ mix))
+    m = Hc.shape[-1]
+    r = SUBSET_SENSING_SHARE
+    for size in range(1, min(SUBSET_MAX_SIZE, m - 1) + 1):
+        for served in itertools.combinations(range(m), size):
+            Wc = np.zeros_like(Wc_rzf)
+            Wc[..., list(served)] = rzf_beams(Hc[..., list(served)], s.noise_uav_w, 1.0)
+            starts.append(np.concatenate([np.sqrt(1 - r) * Wc, np.sqrt(r) * e], axis=-1))
     return np.stack(starts)
 
 
@@ -313,17 +336,30 @@ def _squarem(slots: _Slots, V: np.ndarray, weight: np.ndarray, max_cycles: int, 
     return V, value, converged, steps
 
 
+def _tiled(slots: _Slots, copies: int) -> _Slots:
+    """The B slots repeated ``copies`` times, copy-major: row c·B + b is slot b."""
+    return _Slots(np.tile(slots.a, (copies, 1, 1)), np.tile(slots.e, (copies, 1)), np.tile(slots.snr_max, copies),
+                  None if slots.goal is None else np.tile(slots.goal, copies))
+
+
 def _best_of_starts(slots: _Slots, starts: np.ndarray, weight: np.ndarray, max_cycles: int, tol: float):
-    """Run every start (S, B, N, K) at weights (B,) and keep each slot's best: V (B, N, K), converged (B,) and
-    the WMMSE steps of the longest run."""
+    """Run every start (S, B, N, K) at weights (B,) for SCREEN_CYCLES cycles, go on from each slot's SCREEN_KEEP
+    best to convergence, and keep each slot's best: V (B, N, K), converged (B,) and the WMMSE steps of the
+    longest run. Each slot's answer depends on its own starts alone."""
     n_starts, batch = starts.shape[:2]
-    tiled = _Slots(np.tile(slots.a, (n_starts, 1, 1)), np.tile(slots.e, (n_starts, 1)),
-                   np.tile(slots.snr_max, n_starts), None if slots.goal is None else np.tile(slots.goal, n_starts))
-    V, value, converged, steps = _squarem(tiled, starts.reshape((-1,) + starts.shape[2:]).copy(),
-                                          np.tile(weight, n_starts), max_cycles, tol)
-    best = np.argmax(value.reshape(n_starts, batch), axis=0)
+    screen = min(SCREEN_CYCLES, max_cycles)
+    V, value, screened, steps = _squarem(_tiled(slots, n_starts), starts.reshape((-1,) + starts.shape[2:]).copy(),
+                                         np.tile(weight, n_starts), screen, tol)
+    keep = min(SCREEN_KEEP, n_starts)
+    # A stable sort, so that ties keep the starts' order on every machine.
+    leaders = np.argsort(-value.reshape(n_starts, batch), axis=0, kind="stable")[:keep]  # (keep, B)
+    V = V.reshape((n_starts, batch) + V.shape[1:])[leaders, np.arange(batch)]
+    V, value, converged, more = _squarem(_tiled(slots, keep), V.reshape((-1,) + V.shape[2:]),
+                                         np.tile(weight, keep), max_cycles - screen, tol)
+    converged |= screened.reshape(n_starts, batch)[leaders, np.arange(batch)].reshape(-1)
+    best = np.argmax(value.reshape(keep, batch), axis=0)
     rows = best * batch + np.arange(batch)
-    return V[rows], converged[rows], steps
+    return V[rows], converged[rows], steps + more
 
 
 def _padded(V: np.ndarray, columns: int) -> np.ndarray:

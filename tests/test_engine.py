@@ -115,3 +115,16 @@ def test_lambda_search_meets_the_requirement_with_little_slack():
         np.testing.assert_allclose(alone.rate[0], fit.rate[i], rtol=1e-9)
         np.testing.assert_allclose(alone.snr[0], fit.snr[i], rtol=1e-9)
     assert list(least_slack_lambdas(Hc, hs, base.replace(sensing_gain_db=0.0)).regime) == ["infeasible"] * 2
+
+
+@pytest.mark.parametrize("moved_m", [0.0, 40.0])
+def test_the_engine_never_serves_worse_than_the_best_single_uav_alone(moved_m):
+    """At λ = 0, MRT to one UAV with all the power is feasible, so the optimum is at least max_m log2(1 + P‖h_m‖²/σ²).
+    The rate-optimal beams often serve one or two UAVs; an engine whose starts all serve everyone settles on the
+    wrong one (it did on 4 of these 120 slots before its subset starts)."""
+    from lscbench.bench import engine_sample
+
+    s = Scenario.preset("default")
+    Hc, hs, _ = engine_sample(s, 60, moved_m=moved_m)
+    single = np.log2(1 + s.p_max_w * np.sum(np.abs(Hc) ** 2, axis=-2) / s.noise_uav_w).max(axis=-1)
+    assert np.all(solve_slots(Hc, hs, s, lam=0.0).rate >= single * (1 - 1e-9))
