@@ -51,11 +51,11 @@ def test_the_gradient_check_reaches_single_uav_capacity_and_no_more():
     exceed it (its objective is the model's)."""
     from lscbench import Scenario
     from test_engine import stacked
-    from test_sca import random_slots
+    from test_sca import random_slots, single_uav_capacities
 
     s = Scenario.preset("default").replace(n_uavs=1)
     Hc, hs = stacked(random_slots(s, 4, seed=3))
-    capacity = np.log2(1 + s.p_max_w * np.sum(np.abs(Hc) ** 2, axis=(-2, -1)) / s.noise_uav_w)
+    capacity = single_uav_capacities(Hc, s)[:, 0]
     check = bench.gradient_check(Hc, hs, s, lam=0.0, starts=4)
     assert np.all(check <= capacity * (1 + 1e-12))
     np.testing.assert_allclose(check, capacity, rtol=1e-6)

@@ -7,7 +7,7 @@ from lscbench.model.signal import max_sensing_snr, sensing_snr, sum_rate, total_
 from solvers.engine import solve_slots
 from solvers.lambda_fit import least_slack_lambdas
 from solvers.sca import polish, solve_slot
-from test_sca import random_slots, small_scenario
+from test_sca import random_slots, single_uav_capacities, small_scenario
 
 
 def stacked(slots):
@@ -67,7 +67,7 @@ def test_engine_is_at_least_as_good_as_sdr_sca_within_0_1_percent(default_slots)
 def test_single_uav_without_sensing_reaches_capacity():
     s = Scenario.preset("default").replace(n_uavs=1)
     Hc, hs = stacked(random_slots(s, 4, seed=3))
-    capacity = np.log2(1 + s.p_max_w * np.sum(np.abs(Hc) ** 2, axis=(-2, -1)) / s.noise_uav_w)
+    capacity = single_uav_capacities(Hc, s)[:, 0]
     np.testing.assert_allclose(solve_slots(Hc, hs, s, lam=0.0).rate, capacity, rtol=1e-9)
 
 
@@ -126,5 +126,5 @@ def test_the_engine_never_serves_worse_than_the_best_single_uav_alone(moved_m):
 
     s = Scenario.preset("default")
     Hc, hs, _ = engine_sample(s, 60, moved_m=moved_m)
-    single = np.log2(1 + s.p_max_w * np.sum(np.abs(Hc) ** 2, axis=-2) / s.noise_uav_w).max(axis=-1)
+    single = single_uav_capacities(Hc, s).max(axis=-1)
     assert np.all(solve_slots(Hc, hs, s, lam=0.0).rate >= single * (1 - 1e-9))

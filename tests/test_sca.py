@@ -8,6 +8,11 @@ from solvers.dpc import dpc_sum_capacities, dpc_sum_capacity
 from solvers.sca import SlotData, solve_slot
 
 
+def single_uav_capacities(Hc, scenario):
+    """log2(1 + P‖h_m‖²/σ²) per UAV, the rate of all the power on MRT to UAV m alone: Hc (..., N, M) → (..., M)."""
+    return np.log2(1 + scenario.p_max_w * np.sum(np.abs(Hc) ** 2, axis=-2) / scenario.noise_uav_w)
+
+
 def random_slots(scenario, count, seed):
     """Channels of UAVs and target at random places in the scenario's region: [(Hc (N, M), hs (N,)), ...]."""
     rng = np.random.default_rng(seed)
@@ -72,7 +77,7 @@ def test_snr_targets_are_met_or_reported_infeasible():
 def test_single_uav_without_sensing_reaches_capacity():
     s = Scenario.preset("default").replace(n_uavs=1)
     for Hc, hs in random_slots(s, 3, seed=3):
-        capacity = np.log2(1 + s.p_max_w * np.sum(np.abs(Hc) ** 2) / s.noise_uav_w)
+        capacity = single_uav_capacities(Hc, s)[0]
         assert solve_slot(Hc, hs, s, lam=0.0).rate == pytest.approx(capacity, rel=1e-4)
         assert dpc_sum_capacity(Hc, s) == pytest.approx(capacity, rel=1e-6)
 
@@ -142,6 +147,6 @@ def test_reused_compiled_problem_gives_the_answer_of_a_fresh_one(tmp_path):
     assert reused.rate == pytest.approx(rate, rel=1e-9)
     assert reused.snr == pytest.approx(snr, rel=1e-9)
     assert reused.objective == pytest.approx(objective, rel=1e-9)
-    capacity = np.log2(1 + s.p_max_w * np.sum(np.abs(Hb) ** 2) / s.noise_uav_w)
+    capacity = single_uav_capacities(Hb, s)[0]
     assert reused.rate == pytest.approx(capacity, rel=1e-4)
     assert again.objective == pytest.approx(first.objective, rel=1e-9) and again.snr == pytest.approx(first.snr)
