@@ -9,9 +9,7 @@ Timings are best-of-``repeats`` wall times; compare ratios measured in one run, 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import os
 import sys
 import tempfile
 import time
@@ -21,6 +19,8 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
+from lscbench.cli import OneLineParser, report_error, scenario_with_overrides
+from lscbench.encoding import direct_action_dim
 from lscbench.env import BatchEnv, LSCEnv
 from lscbench.episodes import make_episodes
 from lscbench.harness.results import UNITS, machine
@@ -44,7 +44,7 @@ def bench_env(scenario: Scenario, repeats: int) -> dict[str, float]:
 
     env = LSCEnv(scenario)
     n_episodes = 20
-    actions = rng.uniform(-1, 1, (n_episodes, T, scenario.action_dim)).astype(np.float32)
+    actions = rng.uniform(-1, 1, (n_episodes, T, direct_action_dim(scenario))).astype(np.float32)
 
     def loop_single():
         for i in range(n_episodes):
@@ -55,7 +55,7 @@ def bench_env(scenario: Scenario, repeats: int) -> dict[str, float]:
     results["LSCEnv loop"] = n_episodes * T / _best_time(loop_single, repeats)
     for batch in (1, 64, 1024):
         episodes = make_episodes(scenario, batch, seed=0, split="train")
-        y = rng.uniform(-1, 1, (T, batch, scenario.action_dim))
+        y = rng.uniform(-1, 1, (T, batch, direct_action_dim(scenario)))
         benv = BatchEnv(scenario, episodes)
 
         def run_batch():
@@ -364,24 +364,22 @@ def bench_train_apg(scenario: Scenario, method: str, profile: str) -> list[str]:
 DETERMINISTIC = "random,zf-direct,sca-direct,sca"
 
 
-def bench_jobs(scenario_args: list[str], episodes: int, jobs: tuple[int, ...] = (1, 2)) -> list[str]:
+def bench_jobs(scenario: Scenario, episodes: int, jobs: tuple[int, ...] = (1, 2)) -> list[str]:
     """Wall time of one smoke comparison of the deterministic methods at each ``--jobs``, back to back, and the
     ratio to the first; the comparisons' episodes (timings aside) must agree."""
-    from lscbench import compare
+    from lscbench.harness.api import run
 
     lines, times, frames = [], [], []
     with tempfile.TemporaryDirectory(prefix="lscbench-bench-") as tmp:
         for n in jobs:
             out = Path(tmp) / f"jobs{n}"
-            args = ["--methods", DETERMINISTIC, "--profile", "smoke", "--episodes", str(episodes), "--jobs", str(n),
-                    "--out", str(out), *scenario_args]
-            with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet), contextlib.redirect_stderr(quiet):
-                tic = time.perf_counter()
-                code = compare.main(args)
-                times.append(time.perf_counter() - tic)
-            if code != 0:
-                raise RuntimeError(f"the comparison with --jobs {n} failed (exit {code})")
-            rows = pd.read_parquet(out / "episodes.parquet")
+            tic = time.perf_counter()
+            results = run(methods=DETERMINISTIC, scenario=scenario, profile="smoke", episodes=episodes, jobs=n,
+                          out=out, progress=False)
+            times.append(time.perf_counter() - tic)
+            if results.errors:
+                raise RuntimeError(f"the comparison with --jobs {n} failed in {len(results.errors)} place(s)")
+            rows = results.episodes
             frames.append(rows.drop(columns=["wall_s", "decide_ms"]))
             unit_s = unit_seconds(out, rows)
             lines.append(f"--jobs {n}: {times[-1]:8.1f} s   ({times[-1] / times[0]:.3f} x --jobs {jobs[0]}); units: "
@@ -479,7 +477,7 @@ def bench_oracle(root: Path, oracle: str = ORACLE) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m lscbench.bench", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="python -m lscbench.bench", description=__doc__.splitlines()[0])
     parser.add_argument("what", choices=["env", "solvers", "engine", "train", "jobs", "oracle"],
                         help="which benchmark")
     parser.add_argument("--scenario", default="default")
@@ -497,7 +495,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", type=Path, default=Path("benchmarks/results"),
                         help="oracle: the folder whose stored units are read, at any depth")
     args = parser.parse_args(argv)
-    scenario = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
+    try:
+        scenario = scenario_with_overrides(args.scenario, args.set)
+    except ConfigError as exc:
+        return report_error(exc)
     m = machine()
     print(f"machine: {m['platform']}, {m['processor']}, {m['cpus']} CPUs, Python {m['python']}")
     print(f"scenario: {args.scenario} (N={scenario.n_antennas}, M={scenario.n_uavs}, T={scenario.n_slots})")
@@ -513,8 +514,7 @@ def main(argv: list[str] | None = None) -> int:
             print(line, flush=True)
         return 0
     if args.what == "jobs":
-        scenario_args = ["--scenario", args.scenario, *(f"--set={a}" for a in args.set)]
-        for line in bench_jobs(scenario_args, args.eval_episodes):
+        for line in bench_jobs(scenario, args.eval_episodes):
             print(line, flush=True)
         return 0
     if args.what == "oracle":

@@ -10,13 +10,13 @@ maximum reaches it) or ``infeasible`` (even the maximum misses it).
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections import Counter
 
 import numpy as np
 from tqdm import tqdm
 
+from lscbench.cli import OneLineParser, report_error, scenario_with_overrides
 from lscbench.episodes import make_episodes, straight_flight_channels
 from lscbench.model.scenario import ConfigError, Scenario, linear_to_db
 from lscbench.model.signal import max_sensing_snr
@@ -52,19 +52,18 @@ def describe(name: str, values: np.ndarray, unit: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m lscbench.calibrate", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="python -m lscbench.calibrate", description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="default", help="preset name or .toml file")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     parser.add_argument("--episodes", type=int, default=30, help="eval episodes (>= 1)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     try:
-        scenario = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
+        scenario = scenario_with_overrides(args.scenario, args.set)
         if args.episodes < 1:
             raise ConfigError(f"--episodes: must be an integer >= 1, got {args.episodes}")
     except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return report_error(exc)
     s = scenario
     out = calibrate(s, args.episodes, args.seed)
     gain = s.sensing_gain_db

@@ -111,6 +111,12 @@ def decode_action(y, scenario: Scenario):
     return scale_to_power(A, scenario.p_max_w), math.pi * y[..., 2 * nm + 2 * nn :]
 
 
+def direct_action_dim(scenario: Scenario) -> int:
+    """Length of a direct action y: 2NM + 2N² + M (the entries of W, then the headings; methods.md §4)."""
+    n, m = scenario.n_antennas, scenario.n_uavs
+    return 2 * n * m + 2 * n * n + m
+
+
 def span_action_dim(scenario: Scenario) -> int:
     """Length of a span action: Re C and Im C of the (M+1)×(M+1) coefficients, then M headings."""
     m = scenario.n_uavs
@@ -144,7 +150,7 @@ def span_to_direct(y, Hc, hs, scenario: Scenario):
     A = span_basis(Hc, hs) @ coefficients  # (..., N, M+1): the M UAV streams, then the sensing stream
     norm = xp.sqrt(xp.sum(xp.real(A) ** 2 + xp.imag(A) ** 2, axis=(-2, -1)))
     A = A / xp.where(norm > 0, norm, xp.ones_like(norm))[..., None, None]
-    out = xp.zeros(batch + (scenario.action_dim,), dtype=y.dtype, device=array_device(y))
+    out = xp.zeros(batch + (direct_action_dim(scenario),), dtype=y.dtype, device=array_device(y))
     nm = n * m
     out[..., :nm] = xp.reshape(xp.real(A[..., :m]), batch + (nm,))
     out[..., nm : 2 * nm] = xp.reshape(xp.imag(A[..., :m]), batch + (nm,))
@@ -174,7 +180,7 @@ class Formulation:
         return state_dim(scenario, self.observe_mission, self.time_feature)
 
     def action_dim(self, scenario: Scenario) -> int:
-        return span_action_dim(scenario) if self.action_space == "span" else scenario.action_dim
+        return span_action_dim(scenario) if self.action_space == "span" else direct_action_dim(scenario)
 
     def observe(self, Hc, hs, positions, t: int, uav_end, scenario: Scenario, scale: StateScale):
         """S(t) as this formulation encodes it (``encode_state``'s shapes), on numpy or torch."""

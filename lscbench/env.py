@@ -18,7 +18,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from lscbench.encoding import Formulation, span_action_dim, span_to_direct, state_scale, time_feature
+from lscbench.encoding import Formulation, direct_action_dim, span_action_dim, span_to_direct, state_scale, time_feature
 from lscbench.episodes import Episodes, make_episodes
 from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.constraints import collision_violations
@@ -188,7 +188,7 @@ class LSCEnv(gym.Env):
         self.played = 0
         dim = self.formulation.state_dim(self.scenario)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self.scenario.action_dim,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(direct_action_dim(self.scenario),), dtype=np.float32)
         self._core: BatchEnv | None = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

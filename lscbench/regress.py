@@ -11,14 +11,15 @@ from __future__ import annotations
 import json
 import math
 import sys
-import tempfile
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from lscbench import compare, methods
+from lscbench import methods
+from lscbench.cli import OneLineParser, parse_overrides, report_error, scenario_with_overrides
+from lscbench.harness.api import Results, run
 from lscbench.harness.results import git_commit, machine, package_versions, write_json
 from lscbench.harness.stats import summary_table
 from lscbench.model.scenario import ConfigError, Scenario
@@ -28,27 +29,26 @@ METRICS = ("sum_rate_mean", "feasible_sum_rate_mean", "feasible_sum_rate_iqm", "
            "collision_free_%", "mission_ok_%", "power_ok_%", "speed_ok_%", "sensing_ok_%", "feasible_%")
 
 
-def compare_arguments(comparison: dict[str, Any], out: Path, jobs: int) -> list[str]:
-    """The ``lscbench.compare`` command line of a reference file's ``comparison`` block."""
-    args = ["--scenario", comparison["scenario"], "--profile", comparison["profile"],
-            "--episodes", str(comparison["episodes"]), "--seed", str(comparison["seed"]),
-            "--methods", ",".join(comparison["methods"]), "--jobs", str(jobs), "--out", str(out)]
-    for assignment in comparison.get("set", []):
-        args += ["--set", assignment]
-    return args
+def run_comparison(comparison: dict[str, Any], jobs: int, out: Path | None = None, progress: bool = True
+                   ) -> Results:
+    """Run a reference file's ``comparison`` block (writing the results directory ``out`` when given)."""
+    return run(methods=comparison["methods"], scenario=comparison["scenario"],
+               overrides=parse_overrides(comparison.get("set", [])), profile=comparison["profile"],
+               episodes=comparison["episodes"], seed=comparison["seed"], jobs=jobs, out=out, progress=progress)
 
 
 def reference_scenario(comparison: dict[str, Any]) -> Scenario:
-    return Scenario.from_name_or_path(comparison["scenario"]).with_overrides(comparison.get("set", []))
+    return scenario_with_overrides(comparison["scenario"], comparison.get("set", []))
 
 
 def measure(comparison: dict[str, Any], jobs: int) -> dict[str, dict[str, float]]:
     """Rerun a reference comparison; each method's numbers of ``METRICS``."""
-    with tempfile.TemporaryDirectory(prefix="lscbench-regress-") as tmp:
-        code = compare.main(compare_arguments(comparison, Path(tmp) / "r", jobs))
-        if code != 0:
-            raise RuntimeError(f"the comparison failed with exit code {code}")
-        return numbers(pd.read_parquet(Path(tmp) / "r" / "episodes.parquet"))
+    results = run_comparison(comparison, jobs, progress=False)
+    if results.errors:
+        first = results.errors[0]
+        raise RuntimeError(f"the comparison failed in {len(results.errors)} place(s), first {first['method']} run "
+                           f"{first['run']} ({first['stage']}):\n{first['traceback']}")
+    return numbers(results.episodes)
 
 
 def numbers(episodes: pd.DataFrame) -> dict[str, dict[str, float]]:
@@ -164,7 +164,7 @@ def check_numbers(reference: dict[str, Any], measured: dict[str, dict[str, float
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = compare.OneLineParser(prog="python -m lscbench.regress", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="python -m lscbench.regress", description=__doc__.splitlines()[0])
     parser.add_argument("--update", action="store_true", help="rewrite the reference numbers from this rerun")
     parser.add_argument("--references", default=str(DEFAULT_REFERENCES), help="folder of reference .json files")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes of each comparison (>= 1)")
@@ -178,8 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         for path in files:
             load_reference(path, with_numbers=not args.update)
     except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return report_error(exc)
     failed = 0
     for path in files:
         lines = check_file(path, args.update, args.jobs)

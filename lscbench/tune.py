@@ -26,7 +26,7 @@ import numpy as np
 
 from lscbench.agents.config import SCHEMES, AgentConfig
 from lscbench.agents.tuned import transferred_scenarios, tuned_path, write_tuned
-from lscbench.compare import OneLineParser
+from lscbench.cli import OneLineParser, report_error, scenario_with_overrides
 from lscbench.episodes import make_episodes
 from lscbench.harness.results import git_commit
 from lscbench.model.scenario import ConfigError, Scenario
@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 @dataclasses.dataclass(frozen=True)
-class Plan:
+class StudyPlan:
     """A validated tuning command."""
 
     scheme: str
@@ -129,11 +129,11 @@ class Plan:
     study_name: str
 
 
-def plan_study(args: argparse.Namespace) -> Plan:
+def plan_study(args: argparse.Namespace) -> StudyPlan:
     """Validate every input before any work (harness §4)."""
     if args.scheme not in TUNABLE:
         raise ConfigError(f"--scheme: must be one of {', '.join(TUNABLE)}, got {args.scheme!r}")
-    scenario = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
+    scenario = scenario_with_overrides(args.scenario, args.set)
     for name, value, low in (("trials", args.trials, 1), ("episodes", args.episodes, CHECKPOINTS),
                              ("val-episodes", args.val_episodes, 1), ("jobs", args.jobs, 1), ("seed", args.seed, 0)):
         if value < low:
@@ -146,11 +146,11 @@ def plan_study(args: argparse.Namespace) -> Plan:
     name = stem if not args.set else f"{stem}-{scenario.content_hash()[:8]}"
     study_name = (f"{args.scheme}-{scenario.content_hash()}-e{args.episodes}-v{args.val_episodes}-s{args.seed}"
                   f"-{SCORE}")
-    return Plan(args.scheme, scenario, name, args.episodes, args.val_episodes, args.trials, args.timeout, args.jobs,
-                args.seed, f"sqlite:///{args.study}", study_name)
+    return StudyPlan(args.scheme, scenario, name, args.episodes, args.val_episodes, args.trials, args.timeout,
+                     args.jobs, args.seed, f"sqlite:///{args.study}", study_name)
 
 
-def open_study(plan: Plan, worker: int = 0):
+def open_study(plan: StudyPlan, worker: int = 0):
     """The study in ``plan.storage``, created on first use; trials of a killed worker fail after its heartbeat
     stops and are retried once. The sampler's seed is ``plan.seed`` for the first worker of a new study, and is
     drawn from (seed, trials already in the study, worker) otherwise: with ``plan.seed`` alone, a resumed study
@@ -176,7 +176,7 @@ def open_study(plan: Plan, worker: int = 0):
     return study
 
 
-def objective(plan: Plan):
+def objective(plan: StudyPlan):
     """The function a trial evaluates: train, scoring on val at each checkpoint, and report for pruning."""
     import optuna
     import torch
@@ -213,7 +213,7 @@ def objective(plan: Plan):
     return run
 
 
-def work(plan: Plan, deadline: float | None, worker: int = 0) -> None:
+def work(plan: StudyPlan, deadline: float | None, worker: int = 0) -> None:
     """One worker (numbered from 0): run trials until the study holds ``plan.trials`` finished ones or the
     deadline passes."""
     import optuna
@@ -283,8 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         plan = plan_study(args)
     except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return report_error(exc)
     if importlib.util.find_spec("optuna") is None or importlib.util.find_spec("tomli_w") is None:
         print("error: tuning needs the optional extra 'tune' (optuna, tomli-w); pip install 'lscbench[tune]'",
               file=sys.stderr)

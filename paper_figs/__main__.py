@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from lscbench import compare
+from lscbench.cli import OneLineParser, parse_overrides, report_error, scenario_with_overrides
 from lscbench.files import write_text
+from lscbench.harness.api import run
 from lscbench.harness.results import UNITS, write_csv
 from lscbench.harness.stats import Bootstrap, to_markdown
 from lscbench.model.scenario import ConfigError, Scenario
@@ -29,9 +30,9 @@ OUTPUTS = ("fig3_learning_curves", "fig4_trajectories", "convergence", "table2_s
 SUFFIXES = (".png", ".pdf", ".csv", ".md")
 
 
-def build_parser() -> compare.OneLineParser:
-    parser = compare.OneLineParser(prog="python -m paper_figs",
-                                   description="Rebuild the paper's §V figures and tables from results directories.")
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog="python -m paper_figs",
+                           description="Rebuild the paper's §V figures and tables from results directories.")
     parser.add_argument("--results", action="append", default=[], metavar="DIR",
                         help="a compare --out folder (repeatable; default: the --run folders under --root)")
     parser.add_argument("--profile", default="quick", help=f"training budget: {', '.join(PROFILES)}")
@@ -55,14 +56,15 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     started = time.perf_counter()
     try:
-        base = Scenario.from_name_or_path(args.scenario).with_overrides(args.set)
+        base = scenario_with_overrides(args.scenario, args.set)
         get_profile(args.profile)
         if args.uav < 0 or args.uav >= base.n_uavs:
             raise ConfigError(f"--uav: must be in 0 … {base.n_uavs - 1} (the base scenario's UAVs), got {args.uav}")
         if args.episode < 0:
             raise ConfigError(f"--episode: must be >= 0, got {args.episode}")
         root = Path(args.root or Path("benchmarks") / "results" / args.profile)  # harness §6: the published units
-        status = run_comparisons(args, root) if args.run else 0
+        command = ["python", "-m", "paper_figs", *(argv if argv is not None else sys.argv[1:])]
+        status = run_comparisons(args, root, command) if args.run else 0
         directories = [Path(d) for d in args.results] or [
             root / c.name for c in data.PLAN if (root / c.name / UNITS).is_dir()]
         if not directories:
@@ -82,8 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.out is None:  # the published outputs: the report quotes them (a custom --out is not published)
             written += write_report(out.parent, skipped)
     except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return report_error(exc)
     for path in written:
         print(f"wrote {path}")
     for line in skipped:
@@ -106,22 +107,22 @@ def write_report(root: Path, skipped: list[str]) -> list[Path]:
     return [path]
 
 
-def run_comparisons(args, root: Path) -> int:
+def run_comparisons(args, root: Path, command: list[str]) -> int:
     """Run or resume each comparison of ``data.PLAN`` in ``root``; 1 if any unit failed, else 0."""
     status = 0
-    for comparison in data.PLAN:
-        argv = comparison.arguments(root, args.profile, args.scenario, args.set, args.jobs) + [
-            "--episodes", str(args.episodes), "--executor", args.executor] + (
-            ["--ray-address", args.ray_address] if args.ray_address else [])
-        print("paper_figs: python -m lscbench.compare " + " ".join(argv), file=sys.stderr)
-        code = compare.main(argv)
-        if code == 2:
-            raise ConfigError(f"--run: lscbench.compare rejected {' '.join(argv)}")
-        status = max(status, code)
+    for planned in data.PLAN:
+        out = root / planned.name
+        print(f"paper_figs: {planned.name}: {', '.join(planned.methods)} in {out}", file=sys.stderr)
+        results = run(methods=planned.methods, scenario=args.scenario,
+                      overrides=planned.overrides(parse_overrides(args.set)), sweeps=planned.sweeps(),
+                      profile=args.profile, episodes=args.episodes, jobs=args.jobs, executor=args.executor,
+                      ray_address=args.ray_address, out=out, resume=True, command=command)
+        print(results.table(), end="")
+        status = max(status, int(bool(results.errors)))
     return status
 
 
-def runs_text(results: data.Results, profile_name: str) -> str:
+def runs_text(results: data.StoredResults, profile_name: str) -> str:
     """'profile P, R runs' (R: the most runs of any learner), for the claims table.
 
     Rows are told apart by scenario, method, run and episode, not by training budget, so units made with
@@ -144,7 +145,8 @@ def write_table(frame: pd.DataFrame, stem: Path, markdown: str | None = None) ->
     return [stem.with_suffix(".csv"), stem.with_suffix(".md")]
 
 
-def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: str) -> tuple[list[Path], list[str]]:
+def build_outputs(results: data.StoredResults, base: Scenario, args, out: Path, runs: str
+                  ) -> tuple[list[Path], list[str]]:
     """Every figure and table whose rows the results hold; returns the files written and what was skipped."""
     boot = Bootstrap()
     written, skipped, found = [], [], []
@@ -199,8 +201,8 @@ def build_outputs(results: data.Results, base: Scenario, args, out: Path, runs: 
     return written, skipped
 
 
-def beyond_paper(results: data.Results, base: Scenario, episodes: pd.DataFrame, curves: pd.DataFrame, bound: float,
-                 out: Path, skipped: list[str]) -> list[Path]:
+def beyond_paper(results: data.StoredResults, base: Scenario, episodes: pd.DataFrame, curves: pd.DataFrame,
+                 bound: float, out: Path, skipped: list[str]) -> list[Path]:
     """harness §6's four figures beyond the paper, each with its table: sample efficiency and rate against
     decision time on the base scenario (its ``episodes``, ``curves`` and oracle ``bound``), performance profiles
     and the gap decomposition over the grid; and the grid's compute table and the base scenario's pairwise

@@ -11,12 +11,13 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
 from lscbench.episodes import Episodes, make_episodes
 from lscbench.harness.results import TABLES, UNITS, read_unit_folder
-from lscbench.model.scenario import ConfigError, Scenario, parse_assignment
+from lscbench.model.scenario import ConfigError, Scenario
 
 LEARNERS = ("deeplsc", "deeplsc-cne", "deeplsc-cer", "deeplsc-w", "ac2")
 """The paper's five schemes, in its order."""
@@ -40,35 +41,35 @@ RUN_ORDER = ("sca", DIRECT, "zf-direct", RANDOM, *LEARNERS, *BEYOND)
 
 
 @dataclass(frozen=True)
-class Comparison:
-    """One ``lscbench.compare`` run the figures need: its results folder name, its sweep (none for the base
-    scenario) and its methods."""
+class PlannedRun:
+    """One comparison the figures need: its results folder name, its sweep (none for the base scenario) and its
+    methods."""
 
     name: str
     field: str | None
     values: tuple[int, ...]
     methods: tuple[str, ...] = RUN_ORDER
 
-    def arguments(self, out: Path, profile: str, scenario: str, overrides: list[str], jobs: int) -> list[str]:
-        """The command line (after ``python -m lscbench.compare``) that makes or resumes this comparison."""
-        # The sweep sets its own field; a base-scenario override of that field would be given twice.
-        sets = [item for text in overrides if parse_assignment(text)[0] != self.field for item in ("--set", text)]
-        sweep = ["--sweep", f"{self.field}={','.join(str(v) for v in self.values)}"] if self.field else []
-        return ["--methods", ",".join(self.methods), "--profile", profile, "--scenario", scenario, *sets, *sweep,
-                "--jobs", str(jobs), "--out", str(out / self.name), "--resume"]
+    def sweeps(self) -> dict[str, list[int]]:
+        """The ``sweeps`` argument of ``lscbench.run`` for this comparison."""
+        return {self.field: list(self.values)} if self.field else {}
+
+    def overrides(self, base_overrides: dict[str, Any]) -> dict[str, Any]:
+        """The base scenario's overrides without the swept field, which the sweep sets (it would be given twice)."""
+        return {name: value for name, value in base_overrides.items() if name != self.field}
 
 
 # The paper's grids (§V-C, §V-D) around the base scenario, which is computed once, in its own folder, with the
 # SB3 references beside the grid's methods; figures find each point by its scenario columns, not its folder.
 PLAN = (
-    Comparison("default", None, (), RUN_ORDER + SB3 + SAFE),
-    Comparison("vs-n_uavs", "n_uavs", (2, 3, 5)),
-    Comparison("vs-n_slots", "n_slots", (50, 60, 70)),
+    PlannedRun("default", None, (), RUN_ORDER + SB3 + SAFE),
+    PlannedRun("vs-n_uavs", "n_uavs", (2, 3, 5)),
+    PlannedRun("vs-n_slots", "n_slots", (50, 60, 70)),
 )
 
 
 @dataclass(frozen=True)
-class Results:
+class StoredResults:
     """The rows of the finished units of one or more results directories, each (scenario, method, run, episode
     [, slot]) once.
 
@@ -91,23 +92,23 @@ KEYS = {
 }
 
 
-def plan_points(base: Scenario, plan: tuple[Comparison, ...] = PLAN) -> list[tuple[Scenario, Comparison]]:
+def plan_points(base: Scenario, plan: tuple[PlannedRun, ...] = PLAN) -> list[tuple[Scenario, PlannedRun]]:
     """Every scenario of ``plan`` around ``base``, with the comparison that runs it."""
-    return [(base.with_overrides([f"{c.field}={v}"]) if c.field else base, c)
+    return [(base.replace(**{c.field: v}) if c.field else base, c)
             for c in plan for v in (c.values if c.field else (None,))]
 
 
-def plan_scenarios(base: Scenario, plan: tuple[Comparison, ...] = PLAN) -> dict[str, Scenario]:
+def plan_scenarios(base: Scenario, plan: tuple[PlannedRun, ...] = PLAN) -> dict[str, Scenario]:
     """The scenarios of ``plan`` around ``base``, by content hash."""
     return {s.content_hash(): s for s, _ in plan_points(base, plan)}
 
 
-def planned_methods(base: Scenario, plan: tuple[Comparison, ...] = PLAN) -> dict[tuple[int, int], tuple[str, ...]]:
+def planned_methods(base: Scenario, plan: tuple[PlannedRun, ...] = PLAN) -> dict[tuple[int, int], tuple[str, ...]]:
     """The methods ``plan`` runs at each (n_uavs, n_slots) around ``base``."""
     return {(s.n_uavs, s.n_slots): c.methods for s, c in plan_points(base, plan)}
 
 
-def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Results:
+def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> StoredResults:
     """The finished units (``units/*/unit.json``, harness §3) of ``directories``, each a ``compare --out``
     folder, read straight from the unit folders, so that committed units are results without an assembly step.
 
@@ -143,7 +144,7 @@ def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Res
                     frames[name].append(frame.assign(**columns))
     tables = {name: pd.concat(parts, ignore_index=True).drop_duplicates(KEYS[name], ignore_index=True)
               if parts else pd.DataFrame(columns=KEYS[name]) for name, parts in frames.items()}
-    return Results(**tables, train_s=train_s, profiles=profiles)
+    return StoredResults(**tables, train_s=train_s, profiles=profiles)
 
 
 def _claim(played: dict[tuple[str, str, int], list[tuple[range, Path]]], unit: dict, folder: Path) -> None:
@@ -192,7 +193,7 @@ def recorded_scenarios(directory: Path) -> dict[str, Scenario]:
             for s in meta["scenarios"]}
 
 
-def read_results(path: Path | str) -> tuple[Results, dict[str, Scenario]]:
+def read_results(path: Path | str) -> tuple[StoredResults, dict[str, Scenario]]:
     """The results under ``path``, a ``compare --out`` folder or a folder of them (the published
     ``benchmarks/results/<profile>``), and the scenarios present, by hash: those of ``PLAN`` around the
     ``default`` preset and those the folders' meta.json record. For notebooks and other readers."""

@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from lscbench.harness.stats import HEADLINE, Bootstrap, probability_of_improvement, summary_table
+from lscbench.harness.stats import (
+    HEADLINE, MOVING_WINDOW, Bootstrap, normalised_score, probability_of_improvement, summary_table,
+)
 from paper_figs.data import DIRECT, ORACLE, RANDOM, methods_present
 
-MOVING_WINDOW = 200
-"""Training episodes in the moving average of Fig. 3 and of the paper's training-time metrics (§V-A)."""
 CONVERGED_WITHIN = 0.05
 """A run has converged from the first episode after which its moving average stays within this fraction of
 its final value."""
@@ -190,7 +190,7 @@ def normalised_scores(episodes: pd.DataFrame) -> pd.DataFrame:
     keys = pd.MultiIndex.from_frame(episodes[["scenario_hash", "episode"]])
     floor, ceiling = low.reindex(keys).to_numpy(), high.reindex(keys).to_numpy()
     with np.errstate(divide="ignore", invalid="ignore"):
-        score = (episodes[HEADLINE].to_numpy() - floor) / (ceiling - floor)
+        score = normalised_score(episodes[HEADLINE].to_numpy(), floor, ceiling)
     score = np.where(episodes["status"].to_numpy() == "ok", score, -np.inf)
     frame = episodes[["method", "scenario_hash", "run", "episode"]].assign(score=score)
     return frame[np.isfinite(floor) & np.isfinite(ceiling) & (ceiling != floor)].reset_index(drop=True)

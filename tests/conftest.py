@@ -27,9 +27,18 @@ SHARES_SMALL_SMOKE = pytest.mark.xdist_group("small-smoke")
 runs the comparison once."""
 
 
+def compare_command(comparison: dict, out: Path, jobs: int) -> list[str]:
+    """The ``python -m lscbench.compare`` arguments of a reference file's ``comparison`` block, for the tests that
+    run the command itself in a process of its own."""
+    args = ["--scenario", comparison["scenario"], "--profile", comparison["profile"],
+            "--episodes", str(comparison["episodes"]), "--seed", str(comparison["seed"]),
+            "--methods", ",".join(comparison["methods"]), "--jobs", str(jobs), "--out", str(out)]
+    return args + [item for assignment in comparison.get("set", []) for item in ("--set", assignment)]
+
+
 @dataclass(frozen=True)
-class Comparison:
-    """A finished ``compare`` run: its exit code, results directory and tables."""
+class FinishedComparison:
+    """A finished comparison: its exit code (1 where a unit failed), results directory and tables."""
 
     code: int
     out: Path
@@ -57,17 +66,17 @@ def assert_same_rows(written: pd.DataFrame, expected: pd.DataFrame) -> None:
 
 
 @pytest.fixture(scope="session")
-def small_smoke(tmp_path_factory) -> Comparison:
+def small_smoke(tmp_path_factory) -> FinishedComparison:
     """The comparison of the regression reference small-smoke (all its methods, as ``python -m lscbench.regress``
     runs it, in-process), once per test session: the regression check, the model-based, harness and determinism
     tests read it."""
-    from lscbench import compare, regress
+    from lscbench import regress
 
     out = tmp_path_factory.mktemp("small-smoke") / "r"
     comparison = json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"]
-    code = compare.main(regress.compare_arguments(comparison, out, jobs=1))
+    results = regress.run_comparison(comparison, jobs=1, out=out, progress=False)
     tables = (pd.read_parquet(out / f"{name}.parquet") for name in ("episodes", "slots", "curves"))
-    return Comparison(code, out, *tables)
+    return FinishedComparison(int(bool(results.errors)), out, *tables)
 
 
 @pytest.fixture

@@ -10,7 +10,7 @@ import pytest
 import torch
 from scipy import stats
 
-from lscbench import Scenario, compare, make_episodes, methods, regress
+from lscbench import Scenario, make_episodes, methods, regress
 from lscbench.agents import SCHEMES, Agent, AgentConfig, load, train_agent
 from lscbench.agents.augment import (
     action_index,
@@ -22,7 +22,8 @@ from lscbench.agents.augment import (
 from lscbench.agents.networks import SequenceNet, applied_action, soft_update
 from lscbench.agents.replay import EpisodeReplay, SequenceBatch, TransitionReplay, augmented
 from lscbench.agents.updates import DDPGNets, DDPGSettings, returns_to_go, td_targets
-from lscbench.encoding import decode_action, encode_applied_action, encode_state
+from lscbench.cli import scenario_with_overrides
+from lscbench.encoding import decode_action, direct_action_dim, encode_applied_action, encode_state
 from lscbench.env import BatchEnv
 from lscbench.episodes import Episodes
 from lscbench.harness.evaluate import Unit, method_rng, rollout_causal, run_unit
@@ -51,8 +52,8 @@ def played_experience(config: AgentConfig, scenario: Scenario, seed: int = 0):
 
 def test_applied_action_agrees_with_numpy_decoding_and_blocks_overridden_headings(rng):
     s = small_scenario()
-    n_beam = s.action_dim - s.n_uavs
-    y = torch.tensor(rng.uniform(-1, 1, (5, s.action_dim)), requires_grad=True)
+    n_beam = direct_action_dim(s) - s.n_uavs
+    y = torch.tensor(rng.uniform(-1, 1, (5, direct_action_dim(s))), requires_grad=True)
     straight = torch.tensor(rng.random((5, s.n_uavs)) < 0.5)
     straight_heading = torch.tensor(rng.uniform(-1, 1, (5, s.n_uavs)))
     out = applied_action(y, straight, straight_heading, n_beam)
@@ -178,7 +179,7 @@ def test_permutations_are_distinct_non_identity_and_uniform(rng):
 
 def marked_episode(s: Scenario, mark: int, state_dim: int) -> SequenceBatch:
     """An episode whose every entry encodes (mark, slot), so replayed rows can be traced to their origin."""
-    T, A = s.n_slots, s.action_dim
+    T, A = s.n_slots, direct_action_dim(s)
     slots = np.arange(T + 1, dtype=np.float32)
     last = np.zeros((1, T), dtype=bool)
     last[0, -1] = True
@@ -194,7 +195,7 @@ def marked_episode(s: Scenario, mark: int, state_dim: int) -> SequenceBatch:
 
 def test_hierarchical_replay_returns_whole_episodes_without_replacement(rng):
     s = small_scenario()
-    buffer = EpisodeReplay(5, s.n_slots, 4, s.action_dim, s.n_uavs)
+    buffer = EpisodeReplay(5, s.n_slots, 4, direct_action_dim(s), s.n_uavs)
     episodes = [marked_episode(s, k, 4) for k in range(7)]
     for episode in episodes:
         buffer.add(episode)
@@ -210,12 +211,12 @@ def test_hierarchical_replay_returns_whole_episodes_without_replacement(rng):
 def test_transition_replay_returns_single_transitions(rng):
     s = small_scenario()
     T = s.n_slots
-    buffer = TransitionReplay(100, 4, s.action_dim, s.n_uavs)
+    buffer = TransitionReplay(100, 4, direct_action_dim(s), s.n_uavs)
     for k in range(3):
         buffer.add(marked_episode(s, k, 4))
     assert len(buffer) == 3 * T
     sample = buffer.sample(2 * T, rng)
-    assert sample.states.shape == (2 * T, 2, 4) and sample.actions.shape == (2 * T, 1, s.action_dim)
+    assert sample.states.shape == (2 * T, 2, 4) and sample.actions.shape == (2 * T, 1, direct_action_dim(s))
     mark, t = np.divmod(sample.rewards[:, 0], 1000)
     assert len(set(zip(mark, t))) == 2 * T
     np.testing.assert_array_equal(sample.states[:, 0, 0], 1000 * mark + t)
@@ -306,7 +307,7 @@ def test_smoke_training_curves_are_deterministic(tmp_path, small_smoke):
     learners = ["deeplsc", "deeplsc-cer", "ac2"]
     comparison = dict(json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"], methods=learners)
     out = tmp_path / "jobs2"
-    assert compare.main(regress.compare_arguments(comparison, out, jobs=2)) == 0
+    assert not regress.run_comparison(comparison, jobs=2, out=out, progress=False).errors
     # Everything but the wall-clock columns, which time the machine, not the training.
     assert_same_rows(pd.read_parquet(out / "curves.parquet").drop(columns="train_wall_s"),
                      small_smoke.rows_of("curves", learners).drop(columns="train_wall_s"))
@@ -317,7 +318,7 @@ def test_smoke_training_curves_are_deterministic(tmp_path, small_smoke):
     assert curves.groupby("method")["episode"].apply(list).to_dict() == {
         name: list(range(20)) for name in ("ac2", "deeplsc", "deeplsc-cer")
     }
-    train = make_episodes(Scenario.preset("default").with_overrides(SMALL_SMOKE), 20, seed=0, split="train")
+    train = make_episodes(scenario_with_overrides("default", SMALL_SMOKE), 20, seed=0, split="train")
     assert list(curves[curves["method"] == "deeplsc"]["episode_hash"]) == [train.hash(i) for i in range(20)]
     assert curves["mission_ok"].all()
 

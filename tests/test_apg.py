@@ -11,6 +11,7 @@ from lscbench import Scenario, compare, make_episodes
 from lscbench.agents import SCHEMES, Agent, AgentConfig, load, train_agent
 from lscbench.agents.apg import training_return
 from lscbench.agents.rollout import rollout
+from lscbench.encoding import direct_action_dim
 from lscbench.env import BatchEnv
 from lscbench.harness.evaluate import Unit, run_unit
 from lscbench.model.constraints import collided_moves
@@ -99,7 +100,7 @@ def test_the_collision_term_pushes_apart_two_uavs_closer_than_d_min():
                                    uav_end=np.array([[[-60.0, 94.0], [-60.0, 106.0]]]),
                                    target=np.broadcast_to(far_target, episodes.target.shape).copy())
     config = SCHEMES["apg"]
-    n_beam = s.action_dim - s.n_uavs  # the beam entries of the direct action layout, then the M headings
+    n_beam = direct_action_dim(s) - s.n_uavs  # the beam entries of the direct action layout, then the M headings
     y = torch.zeros(n_beam + 2, dtype=torch.float32)
     y[:n_beam] = 0.1
     y[n_beam:] = torch.tensor([0.45, -0.45])  # headings ±81°: the two turn towards each other
@@ -231,7 +232,7 @@ def test_apg_hybrid_meets_its_design_requirement_on_the_flights_it_learned(monke
     monkeypatch.setitem(SCHEMES, "apg-hybrid", dataclasses.replace(SCHEMES["apg-hybrid"], gradient_steps=3,
                                                                    batch_episodes=2))
     hybrid = methods.get("apg-hybrid")
-    records = hybrid.fit(s, FitContext(run=0, seed=0, training_episodes=4, fit_episodes=3))
+    records = hybrid.fit(s, FitContext(run=0, training_seed=0, training_episodes=4, fit_episodes=3))
     assert len(records) == hybrid.training_records(4) == 1  # 3 steps at quick's 300 train episodes, 1 at 4
     assert hybrid.fitted_parameters()["fit_episodes"] == 3
     design = hybrid.config().design(s)

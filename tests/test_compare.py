@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 from lscbench import Scenario, compare, make_episodes, methods
+from lscbench.encoding import direct_action_dim
 from lscbench.harness.evaluate import Unit, run_unit, score_trajectory
 from lscbench.harness.executors import Progress, estimated_seconds, longest_first, run_local
 from lscbench.methods.base import CausalMethod, Decision
@@ -60,20 +61,20 @@ BAD_COMMANDS = [
     (["--scenario", "{tmp}/wrong_type.toml"], "error: n_uavs: must be an integer in [1, 8], got 'four'"),
     (["--scenario", "{tmp}/nan_power.toml"], "error: p_max: must be a number"),
     (["--profile", "huge"], "error: profile: must be one of smoke, quick, paper"),
-    (["--episodes", "0"], "error: --episodes: must be an integer >= 1"),
+    (["--episodes", "0"], "error: episodes: must be an integer >= 1"),
     (["--episodes", "many"], "error: argument --episodes: invalid int value: 'many'"),
-    (["--seed", "-1"], "error: --seed: must be an integer >= 0"),
+    (["--seed", "-1"], "error: seed: must be an integer >= 0"),
     (["--sweep", "n_uavs=2,9"], "error: n_uavs: must be an integer in [1, 8]"),
     (["--sweep", "n_uavs"], "error: --sweep: expected FIELD=V1,V2,..."),
     (["--sweep", "n_uavs=2,2"], "error: --sweep n_uavs: a value is listed twice"),
-    (["--sweep", "p_max=40,40.0"], "error: --sweep: {'p_max': 40.0} and {'p_max': 40} are the same scenario"),
-    (["--jobs", "0"], "error: --jobs: must be an integer >= 1"),
-    (["--sweep", "n_uavs=2,3", "--set", "n_uavs=2"], "error: --sweep n_uavs: the field is also given with --set"),
-    (["--vs", "random"], "error: --vs: expected two different methods A,B"),
-    (["--methods", "random,zf-direct", "--vs", "random,sca"], "error: --vs: 'sca' is not among"),
-    (["--executor", "dask"], "error: --executor: must be one of local, ray"),
-    (["--ray-address", "auto"], "error: --ray-address: only with --executor ray"),
-    (["--device", "tpu"], "error: --device: must be cpu, cuda or cuda:N"),
+    (["--sweep", "p_max=40,40.0"], "error: sweeps: {'p_max': 40.0} and {'p_max': 40} are the same scenario"),
+    (["--jobs", "0"], "error: jobs: must be an integer >= 1"),
+    (["--sweep", "n_uavs=2,3", "--set", "n_uavs=2"], "error: sweeps: n_uavs is also given in overrides"),
+    (["--vs", "random"], "error: versus: expected two different methods A,B"),
+    (["--methods", "random,zf-direct", "--vs", "random,sca"], "error: versus: 'sca' is not among"),
+    (["--executor", "dask"], "error: executor: must be one of local, ray"),
+    (["--ray-address", "auto"], "error: ray_address: only with executor ray"),
+    (["--device", "tpu"], "error: device: must be cpu, cuda or cuda:N"),
     (["--no-such-flag"], "error: unrecognized arguments: --no-such-flag"),
 ]
 
@@ -165,7 +166,7 @@ def test_harness_scores_agree_with_the_environment():
     env.reset()
     rng = np.random.default_rng(0)
     for _ in range(s.n_slots):
-        env.step(rng.uniform(-1, 1, (3, s.action_dim)))
+        env.step(rng.uniform(-1, 1, (3, direct_action_dim(s))))
 
     for i in range(3):
         u, W = env.positions[i], env.W[i]
@@ -228,7 +229,7 @@ def test_cuda_without_a_gpu_is_refused_before_any_work(tmp_path, monkeypatch, ca
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     assert compare.main(["--methods", method, "--device", "cuda", "--out", str(tmp_path / "x")]) == 2
-    assert capsys.readouterr().err.startswith("error: --device: cuda was asked for")
+    assert capsys.readouterr().err.startswith("error: device: cuda was asked for")
     assert not (tmp_path / "x").exists()
 
 

@@ -58,7 +58,7 @@ def test_direct_flights_that_need_no_detour_are_the_straight_flights_bit_for_bit
 def test_zf_direct_flies_the_direct_flights_and_records_that_they_were_found():
     s = SQUARE
     method = ZFDirect()
-    method.fit(s, FitContext(run=0, seed=0, training_episodes=4))
+    method.fit(s, FitContext(run=0, training_seed=0, training_episodes=4))
     episodes = make_episodes(s, 3, seed=0)
     for row in range(len(episodes)):
         done = rollout_causal(method, s, episodes, row, method_rng(0, 0, row))

@@ -7,7 +7,7 @@ from gymnasium.utils.env_checker import check_env
 
 import lscbench  # noqa: F401  (registers lscbench/LSC-v0)
 from lscbench import Scenario, make_episodes
-from lscbench.encoding import decode_action, encode_applied_action, state_dim
+from lscbench.encoding import decode_action, direct_action_dim, encode_applied_action, state_dim
 from lscbench.env import BatchEnv, LSCEnv
 from lscbench.model.reward import RewardConfig, episode_rewards
 from lscbench.model.signal import total_power
@@ -45,7 +45,7 @@ def test_reset_seed_is_deterministic_and_replay_option_works():
 
 def random_actions(rng, batch, scenario):
     # Beyond [−1, 1] too: exploration noise is added before decoding.
-    return rng.normal(0.0, 0.8, (scenario.n_slots, batch, scenario.action_dim))
+    return rng.normal(0.0, 0.8, (scenario.n_slots, batch, direct_action_dim(scenario)))
 
 
 def collision_scenario() -> Scenario:
@@ -198,14 +198,14 @@ def test_constrained_env_completes_missions_with_wild_actions():
     env.reset()
     rng = np.random.default_rng(4)
     for t in range(s.n_slots):
-        env.step(rng.normal(0, 3.0, (len(eps), s.action_dim)))
+        env.step(rng.normal(0, 3.0, (len(eps), direct_action_dim(s))))
     np.testing.assert_array_equal(env.positions[:, -1], eps.uav_end)
 
 
 def test_decoding_layout_and_power():
     s = Scenario.preset("default").replace(n_antennas=3, n_uavs=2)
     n, m = 3, 2
-    y = np.arange(s.action_dim, dtype=float) / s.action_dim - 0.5
+    y = np.arange(direct_action_dim(s), dtype=float) / direct_action_dim(s) - 0.5
     W, headings = decode_action(y, s)
     np.testing.assert_allclose(total_power(W), s.p_max_w, rtol=1e-12)
     Ac = y[: n * m].reshape(n, m) + 1j * y[n * m : 2 * n * m].reshape(n, m)

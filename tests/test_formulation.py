@@ -13,7 +13,7 @@ from lscbench import Scenario, make_episodes
 from lscbench.agents import Agent, AgentConfig
 from lscbench.agents.augment import action_index, draw_permutations, state_feature_index
 from lscbench.agents.replay import augmented
-from lscbench.encoding import Formulation, span_action_dim, span_basis, span_to_direct, state_scale
+from lscbench.encoding import Formulation, direct_action_dim, span_action_dim, span_basis, span_to_direct, state_scale
 from lscbench.env import BatchEnv, LSCEnv, RecordEpisodes, TimeFeature, with_options
 from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.constraints import collided_moves
@@ -66,7 +66,7 @@ def test_slot_attribution_charges_each_slot_its_own_shortfall(rng):
     for attribution in ("episode", "slot"):
         env = BatchEnv(s, eps, reward=RewardConfig(sensing_attribution=attribution))
         env.reset()
-        paid = sum(env.step(rng.normal(0, 0.8, (3, s.action_dim)))[1] for _ in range(s.n_slots))
+        paid = sum(env.step(rng.normal(0, 0.8, (3, direct_action_dim(s))))[1] for _ in range(s.n_slots))
         rate, snr, collided = env.rate, env.snr, env.collided
         base = np.where(collided, -20.0, rate).sum(-1)
         if attribution == "slot":
@@ -130,7 +130,7 @@ def test_record_episodes_scores_what_was_flown_and_cycles_the_given_episodes():
         hashes.append(info["episode_hash"])
         done = False
         while not done:
-            _, _, done, _, _ = env.step(np.zeros(s.action_dim, dtype=np.float32))
+            _, _, done, _, _ = env.step(np.zeros(direct_action_dim(s), dtype=np.float32))
     assert hashes == [eps.hash(0), eps.hash(1), eps.hash(0)]
     assert [r["episode_hash"] for r in records] == hashes
     core = env.unwrapped.core
@@ -162,4 +162,4 @@ def test_augmented_span_episodes_recompute_to_the_same_physics(rng):
         np.testing.assert_array_equal(collided_moves(moved, s.uav_altitude, episode.target[0], s.d_min),
                                       env.collided[0])
         np.testing.assert_array_equal(batch.rewards[k], experience.rewards[0])
-    assert dataclasses.replace(config, action_space="direct").formulation().action_dim(s) == s.action_dim
+    assert dataclasses.replace(config, action_space="direct").formulation().action_dim(s) == direct_action_dim(s)

@@ -15,9 +15,12 @@ import pytest
 
 from lscbench import Scenario, compare, methods, regress
 from lscbench.harness.stats import Bootstrap, iqm, iqm_interval, probability_of_improvement
-from lscbench.model.scenario import ConfigError, parse_sweep, sweep_scenarios
+from lscbench.cli import parse_sweep, parse_sweeps
+from lscbench.harness import api
+from lscbench.harness.api import sweep_scenarios
+from lscbench.model.scenario import ConfigError
 
-from conftest import SHARES_SMALL_SMOKE, SMALL_SMOKE, SMALL_SMOKE_REFERENCE, assert_same_rows
+from conftest import SHARES_SMALL_SMOKE, SMALL_SMOKE, SMALL_SMOKE_REFERENCE, assert_same_rows, compare_command
 
 SMALL = [item for text in SMALL_SMOKE for item in ("--set", text)]
 VARYING = ["wall_s", "decide_ms"]  # timing columns: the only ones that may differ between two runs
@@ -81,14 +84,16 @@ def test_probability_of_improvement_matches_pair_counting(rng):
 # ---- sweeps ---------------------------------------------------------------------------------------------
 def test_sweeps_are_a_cross_product_in_order():
     base = Scenario.preset("default")
-    scenarios = sweep_scenarios(base, [parse_sweep("n_uavs=2,3"), parse_sweep("n_slots=40,50")])
+    scenarios = sweep_scenarios(base, parse_sweeps(["n_uavs=2,3", "n_slots=40,50"]))
     assert [(s.n_uavs, s.n_slots) for s in scenarios] == [(2, 40), (2, 50), (3, 40), (3, 50)]
     assert parse_sweep("gbs_xy=[0, 0],[0, 10]") == ("gbs_xy", [[0, 0], [0, 10]])
     assert parse_sweep("sensing_constraint=average,per_slot")[1] == ["average", "per_slot"]
     with pytest.raises(ConfigError, match="^n_uavs: must be an integer"):
-        sweep_scenarios(base, [parse_sweep("n_uavs=2,0")])
+        sweep_scenarios(base, parse_sweeps(["n_uavs=2,0"]))
     with pytest.raises(ConfigError, match="are the same scenario"):
-        sweep_scenarios(base, [parse_sweep("p_max=40,40.0")])
+        sweep_scenarios(base, parse_sweeps(["p_max=40,40.0"]))
+    with pytest.raises(ConfigError, match="^--sweep: a field is swept twice: n_uavs, n_uavs"):
+        parse_sweeps(["n_uavs=2,3", "n_uavs=4"])
 
 
 def test_a_sweep_shares_the_target_paths_and_labels_every_row(tmp_path):
@@ -117,7 +122,7 @@ def small_smoke_arguments(chosen: list[str], episodes: int, out: Path, *extra: s
     """The command line of the small-smoke reference's comparison, restricted to the ``chosen`` methods and its
     first ``episodes`` eval episodes."""
     comparison = dict(json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"], methods=chosen, episodes=episodes)
-    return [*regress.compare_arguments(comparison, out, jobs=1), *extra]
+    return [*compare_command(comparison, out, jobs=1), *extra]
 
 
 RESUMED = ["random", "zf-direct", "sca", "deeplsc"]
@@ -162,9 +167,9 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path, small_s
 
 
 def test_episode_blocks_cover_every_episode_once():
-    assert compare.episode_blocks(None, 16) == [None]
-    assert compare.episode_blocks(4, 4) == [None]
-    blocks = compare.episode_blocks(3, 7)
+    assert api.episode_blocks(None, 16) == [None]
+    assert api.episode_blocks(4, 4) == [None]
+    blocks = api.episode_blocks(3, 7)
     assert blocks == [(0, 3), (3, 6), (6, 7)]
     assert [e for first, stop in blocks for e in range(first, stop)] == list(range(7))
 

@@ -13,6 +13,7 @@ from lscbench.agents import Agent, AgentConfig, train_agent
 from lscbench.agents.augment import n_permutations
 from lscbench.agents.networks import applied_action, soft_update
 from lscbench.agents.updates import DDPGNets, DDPGSettings, actor_update, critic_update, returns_to_go
+from lscbench.encoding import direct_action_dim
 from lscbench.model.channel import uav_channels
 
 
@@ -140,7 +141,7 @@ def test_ac2_solves_the_beamforming_bandit():
 
 def test_noise_schedule_follows_the_config(rng):
     s = small_scenario()
-    zeros = np.zeros((4000, s.action_dim))
+    zeros = np.zeros((4000, direct_action_dim(s)))
     for decay in ("episode", "slot"):
         agent = Agent(s, AgentConfig(noise_var_init=0.5, noise_decay_rate=0.9, noise_decay=decay), 0)
         for k in (0, 3, 10):
@@ -148,7 +149,7 @@ def test_noise_schedule_follows_the_config(rng):
             draws = agent.explore(zeros)
             assert np.var(draws) == pytest.approx(0.5 * 0.9**k, rel=0.03)
     relative = Agent(s, AgentConfig(noise_var_init=0.04, noise_relative=True), 0)
-    y = np.zeros((4000, s.action_dim))
+    y = np.zeros((4000, direct_action_dim(s)))
     y[:, : relative.n_beam] = 0.05 * rng.choice([-1.0, 1.0], size=(4000, relative.n_beam))  # rms 0.05
     d = relative.explore(y) - y
     assert np.std(d[:, : relative.n_beam]) == pytest.approx(0.2 * 0.05, rel=0.03)
@@ -219,7 +220,7 @@ def test_val_checkpoints_score_the_policy_without_changing_its_training(name, mo
     if name == "apg":  # 8 gradient steps of 4 episodes each
         monkeypatch.setattr(methods.get(name).__class__, "config",
                             classmethod(lambda cls: AgentConfig(algorithm="apg", gradient_steps=8, batch_episodes=4)))
-    context = FitContext(run=1, seed=3, training_episodes=8)  # base seed 2
+    context = FitContext(run=1, training_seed=3, training_episodes=8)  # base seed 2
     scored = methods.get(name)
     records = scored.fit(s, context)
     monkeypatch.setattr(learning.ValCurve, "__call__", lambda self, agent, finished: None)  # no scoring

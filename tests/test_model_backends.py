@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from lscbench import Scenario
-from lscbench.encoding import decode_action, encode_state, state_scale
+from lscbench.encoding import decode_action, direct_action_dim, encode_state, state_scale
 from lscbench.model import channel, constraints, mobility, reward, signal
 
 S = Scenario(n_antennas=4, n_uavs=3)
@@ -87,7 +87,7 @@ def _cases(rng):
         ("immediate_rewards", lambda r, c: reward.immediate_rewards(r, c, config), (rate, collided)),
         ("episode_rewards", lambda r, c, x: reward.episode_rewards(r, c, x, S, config), (rate, collided, snr)),
         ("encode_state", lambda h, g, p, e: encode_state(h, g, p, S, state_scale(S), (e, 2)), (Hc, hs, u, u_end)),
-        ("decode_action", lambda y: decode_action(y, S), (rng.uniform(-1, 1, B + (S.action_dim,)),)),
+        ("decode_action", lambda y: decode_action(y, S), (rng.uniform(-1, 1, B + (direct_action_dim(S),)),)),
     ]
 
 

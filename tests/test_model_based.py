@@ -130,7 +130,7 @@ def test_paper_preset_runs_everything_and_reports_sensing_unmet(tmp_path):
 def test_zf_direct_share_covers_the_most_train_episodes_with_the_least_power():
     s = Scenario.preset("default").replace(n_uavs=1)  # one UAV: the requirement is met in most episodes
     method = ZFDirect()
-    method.fit(s, FitContext(run=0, seed=0, training_episodes=40))
+    method.fit(s, FitContext(run=0, training_seed=0, training_episodes=40))
     episodes = make_episodes(s, 40, seed=0, split="train")
     Hc, hs = direct_flight_channels(s, episodes)
 

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 from nbclient import NotebookClient
 
+from lscbench.cli import scenario_with_overrides
 from lscbench.model.scenario import ConfigError, Scenario
 from paper_figs import __main__ as paper_figs_main
 from paper_figs import claims, data, figures, tables
@@ -25,9 +26,9 @@ SMALL = ["n_antennas=4", "n_uavs=2", "n_slots=8", "uav_speed=50"]
 # sweeps leave it out. apg stands for the learners beyond the paper (apg-hybrid and deeplsc-tuned cost more, and
 # deeplsc-tuned has no tuned file for this scenario).
 SMOKE_METHODS = ("sca", "sca-direct", "random", *data.LEARNERS, "apg")
-SMOKE_PLAN = (data.Comparison("default", None, (), SMOKE_METHODS),
-              data.Comparison("vs-n_uavs", "n_uavs", (3,), SMOKE_METHODS),
-              data.Comparison("vs-n_slots", "n_slots", (12,), SMOKE_METHODS))
+SMOKE_PLAN = (data.PlannedRun("default", None, (), SMOKE_METHODS),
+              data.PlannedRun("vs-n_uavs", "n_uavs", (3,), SMOKE_METHODS),
+              data.PlannedRun("vs-n_slots", "n_slots", (12,), SMOKE_METHODS))
 FIGURES = ["fig3_learning_curves", "fig4_trajectories", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots",
            *paper_figs_main.BEYOND_PAPER]
 TABLES = ["table2_sensing_snr", "table3_constraints_vs_n_uavs", "table4_constraints_vs_n_slots", "convergence",
@@ -36,7 +37,7 @@ TABLES = ["table2_sensing_snr", "table3_constraints_vs_n_uavs", "table4_constrai
 
 
 def small_scenario() -> Scenario:
-    return Scenario.preset("default").with_overrides(SMALL)
+    return scenario_with_overrides("default", SMALL)
 
 
 def figure_args(root: Path, out: Path, *extra: str) -> list[str]:
@@ -56,7 +57,7 @@ def built(tmp_path_factory):
     return root, out
 
 
-def load(root: Path, *names: str) -> data.Results:
+def load(root: Path, *names: str) -> data.StoredResults:
     """The smoke results of the named folders (default: all of SMOKE_PLAN's)."""
     return data.load_results([root / name for name in names or [c.name for c in SMOKE_PLAN]],
                              data.plan_scenarios(small_scenario(), SMOKE_PLAN))

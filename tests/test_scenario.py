@@ -3,7 +3,7 @@ import dataclasses
 import pytest
 
 from lscbench import ConfigError, Scenario
-from lscbench.model.scenario import parse_assignment
+from lscbench.cli import parse_assignment, scenario_with_overrides
 
 
 def test_presets_hold_the_spec_defaults():
@@ -23,7 +23,7 @@ def test_toml_round_trip_and_replace(tmp_path):
     s = Scenario.from_toml(path)
     assert s.n_uavs == 2 and s.sensing_constraint == "per_slot" and s.uav_end_box == ((0.0, 10.0), (0.0, 10.0))
     assert s.replace(n_uavs=3).n_uavs == 3 and s.n_uavs == 2
-    assert Scenario.preset("default").with_overrides(["n_uavs=5", "gbs_xy=[1, 2]"]).gbs_xy == (1.0, 2.0)
+    assert scenario_with_overrides("default", ["n_uavs=5", "gbs_xy=[1, 2]"]).gbs_xy == (1.0, 2.0)
     assert parse_assignment("sensing_constraint=per_slot") == ("sensing_constraint", "per_slot")
 
 
@@ -90,4 +90,4 @@ def test_every_constructor_path_validates(tmp_path):
     with pytest.raises(ConfigError, match="^scenario: unknown preset"):
         Scenario.preset("nope")
     with pytest.raises(ConfigError, match="^n_slots:"):
-        Scenario.preset("default").with_overrides(["n_slots=[1, 2]"])
+        scenario_with_overrides("default", ["n_slots=[1, 2]"])

@@ -19,7 +19,8 @@ from lscbench import Scenario, compare, methods, tune
 from lscbench.agents import SCHEMES
 from lscbench.agents import tuned as tuned_files
 from lscbench.agents.tuned import load_tuned, write_tuned
-from lscbench.encoding import span_action_dim, state_dim
+from lscbench.cli import parse_overrides, scenario_with_overrides
+from lscbench.encoding import direct_action_dim, span_action_dim, state_dim
 from lscbench.methods.base import FitContext
 from lscbench.model.scenario import ConfigError
 
@@ -148,7 +149,7 @@ def test_a_retuned_file_makes_a_new_unit_so_resume_trains_deeplsc_tuned_again(tm
     directory = tmp_path / "tuned"
     monkeypatch.setattr(tuned_files, "TUNED_DIR", directory)
     tiny = ["--set", "n_uavs=2", "--set", "n_slots=8", "--set", "uav_speed=50"]  # 8 slots: trains in seconds
-    scenario = Scenario.preset("default").with_overrides(tiny[1::2])
+    scenario = scenario_with_overrides("default", tiny[1::2])
     config = dataclasses.replace(SCHEMES["deeplsc"], hidden=16)
     write_tuned(directory / "small.toml", config, {"scenario_hash": scenario.content_hash()})
     out = tmp_path / "r"
@@ -173,9 +174,10 @@ def test_a_retuned_file_makes_a_new_unit_so_resume_trains_deeplsc_tuned_again(tm
 def test_the_grid_reuses_the_default_tuned_configuration_and_says_so(override):
     base = Scenario.preset("default")
     tuned, provenance = load_tuned(base)
-    moved, transferred = load_tuned(base.with_overrides([override]))
+    moved_scenario = base.replace(**parse_overrides([override]))
+    moved, transferred = load_tuned(moved_scenario)
     assert moved == tuned and "transferred_to" not in provenance
-    assert transferred["transferred_to"] == base.with_overrides([override]).content_hash()
+    assert transferred["transferred_to"] == moved_scenario.content_hash()
     assert transferred["scenario_hash"] == base.content_hash()
 
 
@@ -201,7 +203,7 @@ def test_the_committed_default_file_is_the_one_deeplsc_tuned_trains_with():
     assert fields["algorithm"] == "ddpg"  # what the checks below read: a DDPG agent's critic and replay
     method = methods.get("deeplsc-tuned")
     method.check(s)  # a committed file: not refused
-    records = method.fit(s, FitContext(run=0, seed=0, training_episodes=2, fit_episodes=1))
+    records = method.fit(s, FitContext(run=0, training_seed=0, training_episodes=2, fit_episodes=1))
     agent = method.agent
     assert len(records) == 2
     # The agent that was trained holds exactly the file's fields: none ignored, none taken from a default.
@@ -215,7 +217,7 @@ def test_the_committed_default_file_is_the_one_deeplsc_tuned_trains_with():
     assert agent.critic_optimiser.param_groups[0]["lr"] == fields["lr_critic"]
     assert agent.replay.capacity == fields["buffer_episodes"]
     observed = state_dim(s, fields["observe_mission"], fields["time_feature"])
-    acted = span_action_dim(s) if fields["action_space"] == "span" else s.action_dim
+    acted = span_action_dim(s) if fields["action_space"] == "span" else direct_action_dim(s)
     assert (agent.actor.gru.input_size, agent.actor.head.out_features) == (observed, acted)
     steps = {int(state["step"]) for state in agent.critic_optimiser.state.values()}
     assert steps == {fields["updates_per_episode"] * len(records)}

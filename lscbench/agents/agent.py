@@ -298,20 +298,20 @@ class GreedyPolicy:
 
 def train_agent(scenario: Scenario, config: AgentConfig, episodes: Episodes, seed: int, device: str = "cpu",
                 on_episode: Callable[[dict[str, Any]], None] = lambda record: None,
-                beams: Beamformer | None = None, checkpoint_every: int = 0,
+                beamformer: Beamformer | None = None, checkpoint_every: int = 0,
                 on_checkpoint: Callable[[Agent, int], None] = lambda agent, episodes: None
                 ) -> tuple[Agent, list[dict]]:
     """Train a fresh agent on ``episodes`` (train split); returns it and its training records: one per episode,
-    or for APG one per gradient step, whose beams come from ``beams`` when the config's are the engine's.
+    or for APG one per gradient step, whose beams come from ``beamformer`` when the config's are the engine's.
 
     ``on_checkpoint(agent, finished records)`` is called after every ``checkpoint_every`` records (never when 0):
     train episodes for DDPG and AC2, gradient steps for APG; e.g. to score the policy on the val split.
     """
     agent = Agent(scenario, config, seed, device)
     if config.algorithm == "apg":
-        if (beams is None) != (config.beams == "actor"):
+        if (beamformer is None) != (config.beams == "actor"):
             raise ValueError(f"train_agent: beams={config.beams!r} needs a beamformer exactly when not 'actor'")
-        records = train_apg(agent.actor, agent.actor_optimiser, agent.rng, config, scenario, episodes, beams,
+        records = train_apg(agent.actor, agent.actor_optimiser, agent.rng, config, scenario, episodes, beamformer,
                             on_episode, checkpoint_every, lambda steps: on_checkpoint(agent, steps))
         agent.finished_episodes = config.gradient_steps * config.batch_episodes
         agent.finished_slots = agent.finished_episodes * scenario.n_slots

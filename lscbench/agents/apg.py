@@ -52,7 +52,7 @@ def batch_record(scenario: Scenario, r: Rollout, episodes: Episodes) -> dict[str
 
 
 def train_apg(actor: torch.nn.Module, optimiser: torch.optim.Optimizer, rng: np.random.Generator,
-              config: AgentConfig, scenario: Scenario, episodes: Episodes, beams: Beamformer | None,
+              config: AgentConfig, scenario: Scenario, episodes: Episodes, beamformer: Beamformer | None,
               on_record: Callable[[dict[str, Any]], None], checkpoint_every: int = 0,
               on_checkpoint: Callable[[int], None] = lambda steps: None) -> list[dict[str, Any]]:
     """Run ``config.gradient_steps`` steps of ``optimiser`` on ``actor``, each on ``config.batch_episodes``
@@ -64,7 +64,7 @@ def train_apg(actor: torch.nn.Module, optimiser: torch.optim.Optimizer, rng: np.
     for step in range(c.gradient_steps):
         rows = np.sort(rng.integers(0, len(episodes), size=c.batch_episodes))
         batch = episodes.select(rows)
-        played = rollout(actor, s, batch, c.straight_rule, c.formulation(), beams, c.collision_sharpness, c.safety)
+        played = rollout(actor, s, batch, c.straight_rule, c.formulation(), beamformer, c.collision_sharpness, c.safety)
         returns = training_return(played, design, reward)
         optimiser.zero_grad()
         (-torch.mean(returns) / s.n_slots).backward()

@@ -55,13 +55,13 @@ def rollout(
     episodes: Episodes,
     straight_rule: bool = True,
     formulation: Formulation = Formulation(),
-    beams: Beamformer | None = None,
+    beamformer: Beamformer | None = None,
     sharpness: float = 10.0,
     safety: bool = False,
 ) -> Rollout:
     """Play ``episodes`` with ``actor`` (float32 sequence net: (B, 1, state_dim), h → (B, 1, action_dim), h).
 
-    With ``beams`` the actor's beam outputs are unused: once the positions are known, ``beams`` chooses every
+    With a ``beamformer`` the actor's beam outputs are unused: once the positions are known, it chooses every
     slot's W from the detached channels, and the rates differentiate through the channels alone. With
     ``safety`` the safety layer moves the UAVs as ``BatchEnv(safety=True)`` does; a heading it replaces is a
     constant, as one the rule overrides is.
@@ -97,7 +97,7 @@ def rollout(
         straights.append(straight)
     positions_t = torch.stack(positions, dim=1)
     Hc_t = torch.stack(Hcs, dim=1)
-    W_t = beams(Hc_t.detach(), hs[:, :-1]) if beams is not None else torch.stack(Ws, dim=1)
+    W_t = beamformer(Hc_t.detach(), hs[:, :-1]) if beamformer is not None else torch.stack(Ws, dim=1)
     return Rollout(
         positions=positions_t,
         W=W_t,

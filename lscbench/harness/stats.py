@@ -15,6 +15,9 @@ from scipy import stats
 HEADLINE = "feasible_sum_rate"
 """The headline figure of every ranking, ratio and statistic (harness §1): sum_rate where the episode is feasible,
 0 where it is not."""
+MOVING_WINDOW = 200
+"""Training episodes in a moving average of the training records (methods.md §6): the progress display's and the
+paper's learning-curve metric."""
 
 
 @dataclass(frozen=True)
@@ -118,6 +121,11 @@ def probability_of_improvement(
     return Improvement(x, y, float(values.mean()), low, high, int(values.size))
 
 
+def normalised_score(value, floor, ceiling):
+    """(F − F_random) / (F_oracle − F_random): 0 at the random reference, 1 at the oracle; scalars or arrays."""
+    return (value - floor) / (ceiling - floor)
+
+
 def summary_table(
     episodes: pd.DataFrame,
     train_s: dict[tuple[str, str], float],
@@ -184,8 +192,8 @@ def summary_table(
         if oracle:
             table.loc[index, "of_oracle"] = table.loc[index, "feasible_sum_rate_mean"] / means[oracle[0]]
             if "random" in means and means[oracle[0]] != means["random"]:
-                table.loc[index, "score"] = (table.loc[index, "feasible_sum_rate_mean"] - means["random"]) / (
-                    means[oracle[0]] - means["random"])
+                table.loc[index, "score"] = normalised_score(table.loc[index, "feasible_sum_rate_mean"],
+                                                             means["random"], means[oracle[0]])
     if table["score"].isna().all():
         table = table.drop(columns="score")
     order = {h: i for i, h in enumerate(dict.fromkeys(table["_scenario"]))}

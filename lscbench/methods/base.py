@@ -68,8 +68,8 @@ class FitContext:
 
     run: int
     """Run number; runs differ only in the training seed."""
-    seed: int
-    """Training seed = base seed + run."""
+    training_seed: int
+    """Training seed = base seed + run (``Unit.seed`` is the base seed)."""
     training_episodes: int
     """The profile's training budget, in train-split episodes."""
     fit_episodes: int = 8
@@ -82,7 +82,7 @@ class FitContext:
     @property
     def base_seed(self) -> int:
         """The comparison's base seed (the eval episodes'), shared by all runs."""
-        return self.seed - self.run
+        return self.training_seed - self.run
 
 
 class EpisodePolicy(Protocol):
@@ -96,9 +96,15 @@ class EpisodePolicy(Protocol):
 
 
 class Method:
-    """Base of every method. Subclass ``CausalMethod`` or ``OracleMethod`` and register it."""
+    """Base of every method. Subclass ``CausalMethod`` or ``OracleMethod`` and register it (``registry.register``,
+    or the entry-point group ``lscbench.methods`` from another package); docs/adding-a-method.md is the contract."""
 
     name: ClassVar[str] = ""
+    family: ClassVar[str] = ""
+    """What kind of method it is, as ``compare --list`` shows it (``reference``, ``model-based``, ``learning``,
+    ``sb3``); empty: the top-level package that defines it (a plug-in's)."""
+    extra: ClassVar[str | None] = None
+    """The optional extra of lscbench the method needs (``rl`` for Stable-Baselines3), or None."""
     oracle: ClassVar[bool] = False
     learning: ClassVar[bool] = False
     nlp: ClassVar[bool] = False
@@ -117,6 +123,13 @@ class Method:
     episodes_per_unit: ClassVar[int | None] = None
     """Set by a method with nothing to fit whose episodes are slow: the harness then splits its eval episodes into
     units of this many, so that workers overlap them (harness §3)."""
+
+    @classmethod
+    def configuration(cls) -> str:
+        """What makes this method what it is, in one line for ``compare --list``: its settings where a factory made
+        it (a learning scheme's configuration, an SB3 algorithm), else the first line of its docstring."""
+        text = " ".join((cls.__doc__ or "").split())
+        return text.split(". ")[0].removesuffix(".")
 
     def check(self, scenario: Scenario) -> None:
         """Refuse, with a one-line ``ConfigError``, what this method cannot run (a missing optional extra, a

@@ -6,6 +6,7 @@ evaluation is the noise-free actor, its hidden state carried over the episode.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -36,6 +37,7 @@ class LearningMethod(CausalMethod):
     """A scheme of the learning core; subclasses only name their ``SCHEMES`` entry."""
 
     learning = True
+    family = "learning"
     fit_seconds_per_episode = 1.0  # committed quick units: 0.05 (ac2) to 4 (deeplsc-cne) s per training record
 
     def __init__(self) -> None:
@@ -44,6 +46,11 @@ class LearningMethod(CausalMethod):
     @classmethod
     def config(cls) -> AgentConfig:
         return SCHEMES[cls.name]
+
+    @classmethod
+    def configuration(cls) -> str:
+        """The scheme's ``AgentConfig`` where it differs from the defaults (the paper's Table I)."""
+        return configuration_text(cls.config())
 
     def agent_config(self, scenario: Scenario) -> AgentConfig:
         """The configuration this method trains with on ``scenario`` at quick's number of train episodes."""
@@ -60,18 +67,18 @@ class LearningMethod(CausalMethod):
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         return self.train(scenario, context)
 
-    def train(self, scenario: Scenario, context: FitContext, beams=None) -> list[dict]:
-        """Train ``self.agent`` on the profile's train episodes; ``beams`` (a ``rollout.Beamformer``) chooses the
+    def train(self, scenario: Scenario, context: FitContext, beamformer=None) -> list[dict]:
+        """Train ``self.agent`` on the profile's train episodes; ``beamformer`` (a ``rollout.Beamformer``) chooses the
         beams of APG's training rollouts when the config's come from the engine."""
         from lscbench.agents import train_agent  # torch loads here, not when the methods are listed
 
         config = self.agent_config(scenario).for_train_episodes(context.training_episodes)
-        episodes = make_episodes(scenario, context.training_episodes, seed=context.seed, split="train")
+        episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
         every = max(1, self.training_records(context.training_episodes) // VAL_CHECKPOINTS)
         # apg-hybrid's actor beams are not the ones it plays: a val score of them would describe another policy.
         curve = ValCurve(scenario, context.base_seed, every if config.beams == "actor" else 0)
-        self.agent, records = train_agent(scenario, config, episodes, context.seed, context.device,
-                                          context.on_training_episode, beams, curve.every, curve)
+        self.agent, records = train_agent(scenario, config, episodes, context.training_seed, context.device,
+                                          context.on_training_episode, beamformer, curve.every, curve)
         return curve.annotate(records)
 
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> "LearnedPolicy":
@@ -83,6 +90,14 @@ class LearningMethod(CausalMethod):
         if self.agent is None:
             raise RuntimeError(f"{self.name}: save before fit")
         self.agent.save(directory, self.name)
+
+
+def configuration_text(config: AgentConfig) -> str:
+    """``algorithm; field=value, ...`` for the fields of ``config`` that differ from ``AgentConfig()``'s."""
+    default = AgentConfig()
+    changed = [f"{f.name}={getattr(config, f.name)}" for f in dataclasses.fields(config)
+               if f.name != "algorithm" and getattr(config, f.name) != getattr(default, f.name)]
+    return config.algorithm + (f"; {', '.join(changed)}" if changed else "; the paper's Table I")
 
 
 class ValCurve:
@@ -178,7 +193,7 @@ class APGHybrid(LearningMethod):
         design = c.design(scenario)
         self.training_lam, _ = fit_train_lambda(design, context)
         records = self.train(scenario, context, engine_beamformer(design, self.training_lam))
-        episodes = make_episodes(scenario, context.fit_episodes, seed=context.seed, split="train")
+        episodes = make_episodes(scenario, context.fit_episodes, seed=context.training_seed, split="train")
         with torch.no_grad():
             flown = rollout(self.agent.actor, scenario, episodes, c.straight_rule, c.formulation(),
                             safety=c.safety).positions
@@ -208,6 +223,10 @@ class TunedDeepLSC(LearningMethod):
         super().__init__()
         self.provenance: dict = {}
 
+    @classmethod
+    def configuration(cls) -> str:
+        return "the configuration python -m lscbench.tune committed for the scenario (lscbench/agents/tuned/)"
+
     def training_records(self, training_episodes: int) -> int:
         return training_episodes  # the study tunes DDPG or AC2: one record per train episode
 
@@ -226,6 +245,8 @@ class TunedDeepLSC(LearningMethod):
 
 
 def _register_scheme(scheme: str) -> type[LearningMethod]:
+    """The factory of the learning schemes: one class per entry of ``agents.config.SCHEMES``, named after it, whose
+    configuration that entry is (``compare --list`` shows it); APG with engine beams gets ``APGHybrid``'s fit."""
     doc = f"The learning scheme {scheme!r}: {SCHEMES[scheme]!r}."
     base = APGHybrid if SCHEMES[scheme].beams == "engine" else LearningMethod
     cls = type(f"Scheme_{scheme.replace('-', '_')}", (base,),

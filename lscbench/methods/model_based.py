@@ -117,6 +117,7 @@ class ZFDirect(CausalMethod):
     """Direct flights, RZF beams, and a matched sensing beam with a fixed power share ρ fitted on train."""
 
     name = "zf-direct"
+    family = "model-based"
     fit_seconds_per_episode = 0.06
     eval_seconds_per_episode = 3.5
     chooses_headings = False
@@ -129,7 +130,7 @@ class ZFDirect(CausalMethod):
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         s = scenario
-        episodes = make_episodes(s, context.training_episodes, seed=context.seed, split="train")
+        episodes = make_episodes(s, context.training_episodes, seed=context.training_seed, split="train")
         Hc, hs = direct_flight_channels(s, episodes)
         # SNR is linear in ρ: SNR(ρ) = (1−ρ)·a + ρ·b, per slot. The null-space beam of methods.md §2 can sense
         # less than the communication beams leak (b < a: the target lies nearly in the UAVs' span), so SNR may
@@ -182,7 +183,7 @@ def fit_train_lambda(scenario: Scenario, context: FitContext, channels=straight_
     episodes."""
     if per_slot_target(scenario) is not None:
         return 0.0, []
-    episodes = make_episodes(scenario, context.fit_episodes, seed=context.seed, split="train")
+    episodes = make_episodes(scenario, context.fit_episodes, seed=context.training_seed, split="train")
     return fit_lambda(*channels(scenario, episodes), scenario)
 
 
@@ -210,6 +211,7 @@ class SCADirect(CausalMethod):
     polished by SDR/SCA."""
 
     name = "sca-direct"
+    family = "model-based"
     chooses_headings = False
     fit_seconds_per_episode = 2.2
     eval_seconds_per_episode = 12.6
@@ -242,6 +244,7 @@ class SCAOracle(OracleMethod):
     headings cannot."""
 
     name = "sca"
+    family = "model-based"
     nlp = True
     episodes_per_unit = 1
     eval_seconds_per_episode = 30.0

@@ -15,6 +15,7 @@ class RandomMethod(CausalMethod):
     """i.i.d. complex-normal W scaled to P_max, and uniform headings under the straight-flight rule."""
 
     name = "random"
+    family = "reference"
 
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> "RandomPolicy":
         return RandomPolicy(scenario, rng)

@@ -1,9 +1,20 @@
-"""The method registry: the harness finds methods only through ``get(name)``."""
+"""The method registry: the harness finds methods only through ``get(name)``.
+
+Methods register with ``register``: lscbench's own when ``lscbench.methods`` is imported, and those of other
+installed packages through the entry-point group ``lscbench.methods`` (``load_plugins``), whose every entry names a
+``Method`` subclass (``package.module:Class``) or a module that registers its methods when imported.
+"""
 
 from __future__ import annotations
 
-from lscbench.methods.base import Method
+import inspect
+import warnings
+from importlib.metadata import entry_points
+
+from lscbench.methods.base import Method, OracleMethod
 from lscbench.model.scenario import ConfigError
+
+ENTRY_POINT_GROUP = "lscbench.methods"
 
 _REGISTRY: dict[str, type[Method]] = {}
 
@@ -18,6 +29,25 @@ def register(cls: type[Method]) -> type[Method]:
     return cls
 
 
+def load_plugins() -> list[str]:
+    """Register the methods of every installed package's ``lscbench.methods`` entry points; returns their names.
+
+    A plug-in that fails to load (a missing dependency, a clashing name) is left out with a warning naming it, so
+    that one broken package does not take the benchmark down with it."""
+    before = set(_REGISTRY)
+    for entry in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            target = entry.load()  # a module registers its methods as it is imported
+            if inspect.isclass(target):
+                if not issubclass(target, Method):
+                    raise TypeError(f"{entry.value} is not a lscbench Method")
+                register(target)
+        except Exception as exc:  # noqa: BLE001 (any failure of foreign code: report it and go on)
+            warnings.warn(f"lscbench: the method plug-in {entry.name!r} ({entry.value}) was not loaded: {exc}",
+                          stacklevel=2)
+    return sorted(set(_REGISTRY) - before)
+
+
 def names() -> list[str]:
     """Every registered method name, sorted."""
     return sorted(_REGISTRY)
@@ -26,6 +56,17 @@ def names() -> list[str]:
 def classes() -> list[type[Method]]:
     """Every registered method class, in the order of ``names()``: what a method is, without making one."""
     return [_REGISTRY[name] for name in names()]
+
+
+def describe(name: str) -> str:
+    """One line on the method ``name`` for ``compare --list``: name, family, causal or oracle, the extra it needs,
+    and its configuration."""
+    cls = _REGISTRY[name]
+    family = cls.family or cls.__module__.split(".")[0]
+    kind = "oracle" if issubclass(cls, OracleMethod) else "causal"
+    extra = f"extra {cls.extra}" if cls.extra else "no extra"
+    width = max(map(len, _REGISTRY))
+    return f"{name:<{width}}  {family:<12} {kind:<7} {extra:<9} {cls.configuration()}"
 
 
 def get(name: str) -> Method:

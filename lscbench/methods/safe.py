@@ -26,6 +26,7 @@ def safe_variant(method: type[CausalMethod]) -> type[CausalMethod]:
     variant = type(method.__name__ + "Safe", (method,), {
         "name": method.name + SUFFIX, "safety": True, "__module__": __name__,
         "__doc__": f"``{method.name}`` flown through the safety layer (methods.md §9)."})
+    variant.configuration = classmethod(lambda cls: f"{method.name} flown through the safety layer")
     if issubclass(method, LearningMethod):
         def config(cls) -> AgentConfig:
             return dataclasses.replace(method.config(), safety=True)

@@ -80,6 +80,8 @@ class SB3Method(CausalMethod):
     """One SB3 learner on one formulation; subclasses set ``learner`` and ``shaped``."""
 
     learning = True
+    family = "sb3"
+    extra = EXTRA
     fit_seconds_per_episode = 0.4  # committed quick units: 0.04 (PPO) to 0.66 (SAC) s per training record
     learner: Learner
     shaped: bool = False
@@ -87,6 +89,11 @@ class SB3Method(CausalMethod):
     def __init__(self) -> None:
         self.model = None
         self.formulation = SHAPED if self.shaped else Formulation()
+
+    @classmethod
+    def configuration(cls) -> str:
+        formulation = "span beams, per-slot sensing charge, time feature" if cls.shaped else "the paper's formulation"
+        return f"{cls.learner.algorithm} ({cls.learner.policy}) on {formulation}"
 
     def check(self, scenario: Scenario) -> None:
         if not extra_installed(self.learner.module):
@@ -115,7 +122,7 @@ class SB3Method(CausalMethod):
             records.append(dict(record, episode=len(records)))
             context.on_training_episode(records[-1])
 
-        episodes = make_episodes(scenario, context.training_episodes, seed=context.seed, split="train")
+        episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
         env = self.make_env(scenario, episodes, on_episode)
         kwargs = copy.deepcopy(self.learner.kwargs)  # SB3 writes into policy_kwargs (SAC adds use_sde)
         if "n_steps" in kwargs:
@@ -127,7 +134,7 @@ class SB3Method(CausalMethod):
 
             dim = env.action_space.shape[0]
             kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), np.full(dim, self.learner.action_noise))
-        self.model = algorithm(self.learner.policy, env, seed=context.seed, device=context.device, verbose=0,
+        self.model = algorithm(self.learner.policy, env, seed=context.training_seed, device=context.device, verbose=0,
                                **kwargs)
         from stable_baselines3.common.logger import Logger
 
@@ -172,6 +179,8 @@ class SB3Policy:
 
 
 def _register(key: str, shaped: bool) -> None:
+    """The factory of the SB3 reference learners: ``sb3-<key>`` on the paper's formulation, or ``-shaped`` on the
+    formulation options, with ``SETTINGS[key]`` (``compare --list`` shows both)."""
     name = f"sb3-{key}" + ("-shaped" if shaped else "")
     formulation = "span beams, per-slot sensing charge and a time feature" if shaped else "the paper's formulation"
     doc = f"Stable-Baselines3's {SETTINGS[key].algorithm} on {formulation} (methods.md §9)."

@@ -69,7 +69,7 @@ episodes, whose first plan is then searched once."""
 
 
 @dataclass(frozen=True)
-class Plan:
+class Completion:
     """A joint completion of B episodes from slot t: K = T − t moves of M UAVs, under the straight-flight rule."""
 
     headings: np.ndarray
@@ -81,16 +81,16 @@ class Plan:
     safe: np.ndarray
     """(B,) bool: whether every pair of UAVs stays at least D_min apart along the path."""
 
-    def rows(self, index) -> Plan:
+    def rows(self, index) -> Completion:
         """The plans of the episodes at ``index``."""
-        return Plan(self.headings[index], self.straight[index], self.path[index], self.safe[index])
+        return Completion(self.headings[index], self.straight[index], self.path[index], self.safe[index])
 
-    def with_rows(self, index, other: Plan) -> Plan:
+    def with_rows(self, index, other: Completion) -> Completion:
         """A copy whose episodes at ``index`` have ``other``'s plans, one row of ``other`` per index."""
         parts = {f.name: getattr(self, f.name).copy() for f in dataclasses.fields(self)}
         for name, array in parts.items():
             array[index] = getattr(other, name)
-        return Plan(**parts)
+        return Completion(**parts)
 
 
 @dataclass(frozen=True)
@@ -103,7 +103,7 @@ class SafeMove:
     """(B, M) bool: the UAVs that fly straight home, the rule's and the layer's."""
     changed: np.ndarray
     """(B, M) bool: the UAVs whose proposed move the layer replaced."""
-    plan: Plan
+    plan: Completion
     """The plan from slot t+1, to be handed to the layer's next call."""
 
     @property
@@ -117,14 +117,14 @@ def keeps_apart(path: np.ndarray, d_min: float) -> np.ndarray:
     return np.sum(uav_pair_violations(path, d_min), axis=-1) == 0
 
 
-def straight_plan(u: np.ndarray, u_end: np.ndarray, moves: int, scenario: Scenario) -> Plan:
+def straight_plan(u: np.ndarray, u_end: np.ndarray, moves: int, scenario: Scenario) -> Completion:
     """Every UAV flies straight home from u (B, M, 2) for ``moves`` slots."""
     path = straight_flight_path(u, np.broadcast_to(u_end, u.shape), moves, scenario.uav_speed)
     shape = (u.shape[0], moves, u.shape[1])
-    return Plan(np.zeros(shape), np.ones(shape, dtype=bool), path, keeps_apart(path, scenario.d_min))
+    return Completion(np.zeros(shape), np.ones(shape, dtype=bool), path, keeps_apart(path, scenario.d_min))
 
 
-def start_plan(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) -> Plan:
+def start_plan(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) -> Completion:
     """The layer's plan from u (B, M, 2) at slot t when it holds none: the straight flights where they keep
     every pair apart, the search's plan elsewhere."""
     plan = straight_plan(u, u_end, scenario.n_slots - t, scenario)
@@ -134,7 +134,7 @@ def start_plan(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) -> 
 
 
 def safe_headings(u: np.ndarray, u_end: np.ndarray, proposal: np.ndarray, rule_straight: np.ndarray, t: int,
-                  scenario: Scenario, plan: Plan | None = None) -> SafeMove:
+                  scenario: Scenario, plan: Completion | None = None) -> SafeMove:
     """The layer's moves at slot t: u, u_end (B, M, 2) m; proposal (B, M) rad; rule_straight (B, M) bool, the
     UAVs that the straight-flight rule (or the method) already flies straight, which the layer leaves so;
     ``plan``, the one the layer's call at slot t − 1 returned (None at the start: it is made from u)."""
@@ -156,7 +156,7 @@ def safe_headings(u: np.ndarray, u_end: np.ndarray, proposal: np.ndarray, rule_s
     return SafeMove(headings, straight, changed, kept)
 
 
-def _replan(u, u_end, t: int, scenario: Scenario, plan: Plan | None) -> Plan:
+def _replan(u, u_end, t: int, scenario: Scenario, plan: Completion | None) -> Completion:
     """``plan`` with its rows that are not safe (all rows where it is None) made again from u."""
     if plan is None:
         return start_plan(u, u_end, t, scenario)
@@ -183,7 +183,7 @@ def _detour_schedules(moves: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(straight), np.array(headings)
 
 
-def _cached_search(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) -> Plan:
+def _cached_search(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) -> Completion:
     """``search_plan`` for one episode, u, u_end (M, 2), remembered by the slot and positions (a learner's
     rollouts start from its train episodes again and again); the scenario's hash names the physics."""
     key = (scenario.content_hash(), t, u.tobytes(), u_end.tobytes())
@@ -196,10 +196,10 @@ def _cached_search(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario)
     return plan
 
 
-_SEARCHED: dict[tuple, Plan] = {}
+_SEARCHED: dict[tuple, Completion] = {}
 
 
-def search_plan(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) -> Plan:
+def search_plan(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) -> Completion:
     """A plan from u, u_end (b, M, 2) at slot t by the search of the module docstring: the UAVs choose in turn,
     starting from the straight flights, each the option with the least intrusion against the others' choices
     (the first such option: the straight flight, then the shortest detours), until every pair keeps apart or
@@ -233,7 +233,7 @@ def search_plan(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) ->
         chosen_straight[:, m] = straight[np.arange(len(u)), choice[:, m]]
     chosen_headings = np.where(chosen_straight, 0.0, angles[choice])
     path = np.moveaxis(chosen, 1, 2)
-    return Plan(np.moveaxis(chosen_headings, 1, 2), np.moveaxis(chosen_straight, 1, 2), path,
+    return Completion(np.moveaxis(chosen_headings, 1, 2), np.moveaxis(chosen_straight, 1, 2), path,
                 keeps_apart(path, s.d_min))
 
 
@@ -285,7 +285,7 @@ def _candidate_losses(mine, others, d_min: float) -> tuple[np.ndarray, np.ndarra
     return now, np.sum(intrusion, axis=(1, 3))
 
 
-def _choose_one_by_one(u, u_end, proposal, forced, plan: Plan, left: int, scenario: Scenario):
+def _choose_one_by_one(u, u_end, proposal, forced, plan: Completion, left: int, scenario: Scenario):
     """Steps 2 and 3 of the module docstring for b episodes, from their plan at slot t: → headings, straight,
     changed (b, M) and the plan from slot t+1."""
     s = scenario
@@ -323,5 +323,5 @@ def _choose_one_by_one(u, u_end, proposal, forced, plan: Plan, left: int, scenar
         changed[:, m] = (best != 0) & ~forced[:, m]  # candidate 0 is the proposal itself
     rest_straight = np.where(following[:, None], plan.straight[:, 1:], True)
     rest_headings = np.where(following[:, None], plan.headings[:, 1:], 0.0)
-    after = Plan(rest_headings, rest_straight, chosen, keeps_apart(chosen, s.d_min))
+    after = Completion(rest_headings, rest_straight, chosen, keeps_apart(chosen, s.d_min))
     return np.where(straight, home, headings), straight, changed, after

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import itertools
 import json
 import math
 import tomllib
@@ -91,7 +90,7 @@ class Scenario:
     @classmethod
     def from_mapping(cls, values: dict[str, Any]) -> Scenario:
         """Build from a field → value mapping, rejecting unknown fields."""
-        _reject_unknown(values)
+        check_field_names(values)
         return cls(**values)
 
     @classmethod
@@ -103,12 +102,8 @@ class Scenario:
 
     def replace(self, **fields: Any) -> Scenario:
         """A copy with some fields changed; validates like every constructor."""
-        _reject_unknown(fields)
+        check_field_names(fields)
         return dataclasses.replace(self, **fields)
-
-    def with_overrides(self, assignments: list[str]) -> Scenario:
-        """Apply ``FIELD=VALUE`` strings (values in TOML syntax, e.g. ``n_uavs=5``, ``gbs_xy=[0, 10]``)."""
-        return self.replace(**dict(parse_assignment(a) for a in assignments))
 
     # ---- derived values ----------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -164,12 +159,6 @@ class Scenario:
         """Γ_min as a linear ratio."""
         return db_to_linear(self.snr_min)
 
-    @property
-    def action_dim(self) -> int:
-        """Length of the actor output y: 2NM + 2N² + M (methods.md §4)."""
-        n, m = self.n_antennas, self.n_uavs
-        return 2 * n * m + 2 * n * n + m
-
 
 def dbm_to_watts(dbm: float) -> float:
     """Power in dBm → watts."""
@@ -191,58 +180,6 @@ def preset_names() -> list[str]:
     """Names of the presets shipped with the package."""
     files = resources.files("lscbench.model.presets").iterdir()
     return sorted(f.name.removesuffix(".toml") for f in files if f.name.endswith(".toml"))
-
-
-def parse_assignment(text: str) -> tuple[str, Any]:
-    """``FIELD=VALUE`` → (field, value), the value parsed as a TOML value (bare words are taken as strings)."""
-    name, sep, raw = text.partition("=")
-    name = name.strip()
-    if not sep or not name:
-        raise ConfigError(f"--set: expected FIELD=VALUE, got {text!r}")
-    _reject_unknown({name: None})
-    raw = raw.strip()
-    try:
-        return name, tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        if raw.replace("_", "").isalnum():
-            return name, raw
-        raise ConfigError(f"{name}: cannot parse value {raw!r} (use TOML syntax, e.g. 5, 2.5, [0, 10])") from None
-
-
-def parse_sweep(text: str) -> tuple[str, list[Any]]:
-    """``FIELD=V1,V2,...`` → (field, values), each value in TOML syntax (``n_uavs=2,3,4``,
-    ``gbs_xy=[0, 0],[0, 10]``; bare words are taken as strings). Values are checked when the scenarios are built."""
-    name, sep, raw = text.partition("=")
-    name = name.strip()
-    if not sep or not name or not raw.strip():
-        raise ConfigError(f"--sweep: expected FIELD=V1,V2,..., got {text!r}")
-    _reject_unknown({name: None})
-    try:
-        values = tomllib.loads(f"v = [{raw}]")["v"]
-    except tomllib.TOMLDecodeError:
-        values = [part.strip() for part in raw.split(",")]
-        if not all(v.replace("_", "").isalnum() for v in values):
-            raise ConfigError(f"--sweep {name}: cannot parse values {raw!r} (use TOML syntax, e.g. 2,3,4)") from None
-    if len({json.dumps(v) for v in values}) != len(values):
-        raise ConfigError(f"--sweep {name}: a value is listed twice in {raw!r}")
-    return name, values
-
-
-def sweep_scenarios(base: Scenario, sweeps: list[tuple[str, list[Any]]]) -> list[Scenario]:
-    """The cross product of the swept values applied to ``base``, the first sweep varying slowest."""
-    names = [name for name, _ in sweeps]
-    if len(set(names)) != len(names):
-        raise ConfigError(f"--sweep: a field is swept twice: {', '.join(names)}")
-    scenarios, seen = [], {}
-    for combo in itertools.product(*(values for _, values in sweeps)):
-        point = dict(zip(names, combo))
-        scenario = base.replace(**point)
-        digest = scenario.content_hash()
-        if digest in seen:  # e.g. 40 and 40.0: one scenario, which would run twice
-            raise ConfigError(f"--sweep: {point} and {seen[digest]} are the same scenario")
-        seen[digest] = point
-        scenarios.append(scenario)
-    return scenarios
 
 
 # ---- validation -----------------------------------------------------------------------------------------
@@ -368,9 +305,10 @@ def _check_reachable(s: Scenario) -> None:
         )
 
 
-def _reject_unknown(values: dict[str, Any]) -> None:
+def check_field_names(names) -> None:
+    """Refuse a name that is not a scenario field, listing the fields."""
     known = {f.name for f in dataclasses.fields(Scenario)}
-    for name in values:
+    for name in names:
         if name not in known:
             raise ConfigError(f"{name}: unknown scenario field; allowed: {', '.join(sorted(known))}")
 
