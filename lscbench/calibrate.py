@@ -18,7 +18,8 @@ from tqdm import tqdm
 
 from lscbench.cli import OneLineParser, report_error, scenario_with_overrides
 from lscbench.episodes import make_episodes, straight_flight_channels
-from lscbench.model.scenario import ConfigError, Scenario, linear_to_db
+from lscbench.model.scenario import ConfigError, Scenario
+from lscbench.model.units import linear_to_db
 from lscbench.model.signal import max_sensing_snr
 from solvers.lambda_fit import beamform
 

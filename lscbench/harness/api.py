@@ -53,7 +53,8 @@ from lscbench.harness.stats import (
     terminal_table,
     to_markdown,
 )
-from lscbench.model.scenario import ConfigError, Scenario, db_to_linear, linear_to_db
+from lscbench.model.scenario import ConfigError, Scenario
+from lscbench.model.units import db_to_linear, linear_to_db
 from lscbench.profiles import get_profile
 
 DEFAULT_METHODS = ("deeplsc", "sca", "ac2")  # harness §1

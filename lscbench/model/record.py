@@ -19,7 +19,8 @@ from lscbench.model.constraints import (
     speed_met,
     target_distances,
 )
-from lscbench.model.scenario import Scenario, linear_to_db
+from lscbench.model.scenario import Scenario
+from lscbench.model.units import linear_to_db
 from lscbench.model.signal import sensing_snr, sum_rate, total_power
 
 

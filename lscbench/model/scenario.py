@@ -16,7 +16,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from lscbench.model.units import db_to_linear, dbm_to_watts
 
 MAX_UAVS = 8
 
@@ -158,22 +158,6 @@ class Scenario:
     def snr_min_lin(self) -> float:
         """Γ_min as a linear ratio."""
         return db_to_linear(self.snr_min)
-
-
-def dbm_to_watts(dbm: float) -> float:
-    """Power in dBm → watts."""
-    return 10.0 ** ((dbm - 30.0) / 10.0)
-
-
-def db_to_linear(db: float) -> float:
-    """Power ratio in dB → linear."""
-    return 10.0 ** (db / 10.0)
-
-
-def linear_to_db(x):
-    """Linear power ratio (scalar or array) → dB; zero maps to −inf."""
-    with np.errstate(divide="ignore"):
-        return 10.0 * np.log10(x)
 
 
 def preset_names() -> list[str]:
