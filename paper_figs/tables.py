@@ -20,9 +20,10 @@ its final value."""
 
 
 def moving_average(curves: pd.DataFrame, column: str = "sum_rate", window: int = MOVING_WINDOW) -> pd.DataFrame:
-    """Per method and run, the trailing ``window``-episode mean of ``column`` (shorter at the start).
+    """Per method and run, the trailing mean of ``column`` over ``window`` training records (shorter at the start):
+    training episodes, or for APG gradient steps, each the mean of its batch of simulated episodes.
 
-    Returns columns method, run, episode, value, in episode order.
+    Returns columns method, run, episode, value, in episode order (APG: simulated episodes).
     """
     ordered = curves.sort_values(["method", "run", "episode"])
     value = ordered.groupby(["method", "run"], sort=False)[column].transform(
@@ -91,7 +92,8 @@ def sensing_table(episodes: pd.DataFrame, curves: pd.DataFrame, snr_min_db: floa
 
 def convergence_table(curves: pd.DataFrame) -> pd.DataFrame:
     """Per learner, the training episode at which each run converged (``CONVERGED_WITHIN`` of its final moving
-    average of sum_rate, for good): mean, min and max over runs, and the number of training episodes."""
+    average of sum_rate, for good): mean, min and max over runs, and the number of training episodes (APG: the
+    simulated episodes of its gradient steps)."""
     rows = []
     for method in methods_present(curves):
         per_run = []

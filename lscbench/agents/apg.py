@@ -56,7 +56,9 @@ def train_apg(actor: torch.nn.Module, optimiser: torch.optim.Optimizer, rng: np.
               on_record: Callable[[dict[str, Any]], None], checkpoint_every: int = 0,
               on_checkpoint: Callable[[int], None] = lambda steps: None) -> list[dict[str, Any]]:
     """Run ``config.gradient_steps`` steps of ``optimiser`` on ``actor``, each on ``config.batch_episodes``
-    episodes drawn from ``episodes`` with ``rng``; returns one record per step (``episode`` = the step).
+    episodes drawn from ``episodes`` with ``rng``; returns one record per step: ``gradient_step`` counts the steps
+    from 0 and ``episode`` the simulated episodes, (step + 1) · batch − 1 after this one, as a DDPG record's
+    ``episode`` is the training episode it played.
     ``on_checkpoint(finished steps)`` is called after every ``checkpoint_every`` steps (never when 0)."""
     c, s = config, scenario
     reward, design = c.reward(), c.design(scenario)
@@ -70,7 +72,8 @@ def train_apg(actor: torch.nn.Module, optimiser: torch.optim.Optimizer, rng: np.
         (-torch.mean(returns) / s.n_slots).backward()
         optimiser.step()
         record = batch_record(s, played, batch)
-        record.update(episode=step, episode_return=float(torch.mean(returns.detach())), batch_episodes=c.batch_episodes)
+        record.update(gradient_step=step, episode=(step + 1) * c.batch_episodes - 1,
+                      episode_return=float(torch.mean(returns.detach())), batch_episodes=c.batch_episodes)
         records.append(record)
         on_record(record)
         if checkpoint_every and (step + 1) % checkpoint_every == 0:
