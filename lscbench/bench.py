@@ -8,7 +8,7 @@ Timings are best-of-``repeats`` wall times; compare ratios measured in one run, 
 
 from __future__ import annotations
 
-import argparse
+import importlib.util
 import json
 import sys
 import tempfile
@@ -65,6 +65,52 @@ def bench_env(scenario: Scenario, repeats: int) -> dict[str, float]:
 
         results[f"BatchEnv batch {batch}"] = batch * T / _best_time(run_batch, repeats)
     return results
+
+
+SB3_VEC_ENVS = 256
+"""Episodes the vectorised env steps as one batch in ``bench env``'s SB3 line."""
+
+
+def bench_sb3_ppo(scenario: Scenario, rollouts: int = 3) -> list[str]:
+    """Slot-steps per second of SB3 PPO training, env and learner together: through ``BatchVecEnv`` (256
+    episodes, an MLP of 256-256, mini-batches of 1024, 10 and 3 epochs per rollout) and through one ``LSCEnv`` with
+    ``sb3-ppo``'s settings, the path the SB3 learners train on; and the vectorised env alone. ``rollouts`` of
+    each are timed, on the profile ``quick``'s 300 train episodes."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from lscbench.methods.sb3 import SETTINGS
+    from lscbench.vec_env import BatchVecEnv
+
+    s, T, n = scenario, scenario.n_slots, SB3_VEC_ENVS
+    train = make_episodes(s, 300, seed=0, split="train")
+    lines = [f"torch {torch.__version__}, {torch.get_num_threads()} threads; {rollouts} PPO rollouts each"]
+
+    def rate(model, steps: int) -> float:
+        tic = time.perf_counter()
+        model.learn(total_timesteps=steps)
+        return steps / (time.perf_counter() - tic)
+
+    for epochs in (10, 3):
+        model = PPO("MlpPolicy", BatchVecEnv(s, train, n), n_steps=T, batch_size=1024, n_epochs=epochs, seed=0,
+                    device="cpu", policy_kwargs={"net_arch": [256, 256]})
+        label = f"SB3 PPO through BatchVecEnv ({n} episodes, {epochs} epochs)"
+        lines.append(f"{label:<56} {rate(model, rollouts * n * T):>9,.0f} slot-steps/s")
+    one = dict(SETTINGS["ppo"].kwargs)
+    model = PPO("MlpPolicy", LSCEnv(s, episodes=train), seed=0, device="cpu", **one)
+    label = f"SB3 PPO through one LSCEnv (sb3-ppo's settings, {one['n_epochs']} epochs)"
+    lines.append(f"{label:<56} {rate(model, rollouts * one['n_steps']):>9,.0f} slot-steps/s")
+    venv = BatchVecEnv(s, train, n)
+    actions = np.random.default_rng(0).uniform(-1, 1, (T, n, venv.action_space.shape[0]))
+
+    def play() -> None:
+        venv.reset()
+        for t in range(T):
+            venv.step(actions[t])
+
+    label = f"BatchVecEnv alone ({n} episodes, random actions)"
+    lines.append(f"{label:<56} {n * T / _best_time(play, rollouts):>9,.0f} slot-steps/s")
+    return lines
 
 
 def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str]:
@@ -536,6 +582,11 @@ def main(argv: list[str] | None = None) -> int:
     base = results["LSCEnv loop"]
     for name, rate in results.items():
         print(f"{name:<22} {rate:>12,.0f} slot-steps/s   {rate / base:8.1f}x LSCEnv")
+    if importlib.util.find_spec("stable_baselines3") is None:
+        print("SB3 PPO: not timed, it needs the optional extra 'rl' (pip install 'lscbench[rl]')")
+        return 0
+    for line in bench_sb3_ppo(scenario):
+        print(line, flush=True)
     return 0
 
 

@@ -230,9 +230,11 @@ def test_val_checkpoints_score_the_policy_without_changing_its_training(name, mo
     assert not any("val_sum_rate" in r for r in plain)
     points = [r for r in records if "val_sum_rate" in r]
     steps = max(1, len(records) // learning.VAL_CHECKPOINTS)
-    assert [r["episode"] + 1 for r in points] == list(range(steps, len(records) + 1, steps))
+    index = "gradient_step" if name == "apg" else "episode"  # a record is a step of APG's, an episode of DDPG's
+    assert [r[index] + 1 for r in points] == list(range(steps, len(records) + 1, steps))
     per_record = 4 if name == "apg" else 1
-    assert [r["val_after_episodes"] for r in points] == [(r["episode"] + 1) * per_record for r in points]
+    assert [r["val_after_episodes"] for r in points] == [(r[index] + 1) * per_record for r in points]
+    assert [r["episode"] + 1 for r in points] == [r["val_after_episodes"] for r in points]  # episodes simulated
     walls = [r["train_wall_s"] for r in points]
     assert all(w > 0 for w in walls) and walls == sorted(walls)
     # The last checkpoint scored the trained policy: the harness's slot-by-slot causal rollout of the fitted
