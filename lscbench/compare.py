@@ -30,6 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--profile", default="quick", help=f"training budget: {', '.join(PROFILES)}")
     parser.add_argument("--episodes", type=int, default=16, help="number of eval episodes (>= 1)")
     parser.add_argument("--runs", type=int, default=None, help="runs per learning method (None: the profile's)")
+    parser.add_argument("--simulated-episodes", type=int, default=None, metavar="N",
+                        help="every learner simulates N episodes over the profile's train episodes (None: its own)")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the eval episodes (>= 0)")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="local worker processes (>= 1)")
     parser.add_argument("--executor", default="local", help="local (process pool) or ray")
@@ -57,9 +59,9 @@ def main(argv: list[str] | None = None) -> int:
         results = run(
             methods=args.methods, scenario=args.scenario, overrides=parse_overrides(args.set),
             sweeps=parse_sweeps(args.sweep), profile=args.profile, episodes=args.episodes, runs=args.runs,
-            seed=args.seed, jobs=args.jobs, executor=args.executor, ray_address=args.ray_address,
-            device=args.device, out=out, resume=args.resume, versus=[text.split(",") for text in args.vs],
-            save_agents=args.save_agents,
+            simulated_episodes=args.simulated_episodes, seed=args.seed, jobs=args.jobs, executor=args.executor,
+            ray_address=args.ray_address, device=args.device, out=out, resume=args.resume,
+            versus=[text.split(",") for text in args.vs], save_agents=args.save_agents,
             command=["python", "-m", "lscbench.compare", *(argv if argv is not None else sys.argv[1:])],
         )
     except ConfigError as exc:

@@ -50,6 +50,9 @@ class Agent:
         self.rng = np.random.default_rng(run_seq)
         self.finished_episodes = 0
         self.finished_slots = 0
+        # Updates so far: one per AC2 episode, updates_per_episode per DDPG episode, one per APG step; each steps
+        # the actor's optimiser, and the critic's where there is one.
+        self.gradient_steps = 0
 
         self.actor = Actor(self.state_dim, self.action_dim, c.hidden)
         initialise(self.actor, generator)
@@ -175,6 +178,7 @@ class Agent:
             nets = AC2Nets(self.actor, self.log_std, self.critic, self.actor_optimiser, self.critic_optimiser)
             stats = ac2_update(nets, b.states[:, :T], torch.as_tensor(draws, dtype=torch.float32, device=self.device),
                                b.rewards, b.straight[:, :T], self.n_beam, c.reward_scale)
+            self.gradient_steps += 1
             return dict(stats, augment_copies=0, batch_sequences=1)
         self.replay.add(experience)
         nets = DDPGNets(self.actor, self.critic, self.target_actor, self.target_critic,
@@ -183,6 +187,7 @@ class Agent:
         for _ in range(c.updates_per_episode):
             batch, copies = self.replay_batch()
             stats = ddpg_update(nets, self.to_tensors(batch), self.n_beam, settings, episodic=c.replay == "episode")
+            self.gradient_steps += 1
         return dict(stats, augment_copies=copies, batch_sequences=len(batch.rewards))
 
     def train_episode(self, episode: Episodes) -> dict[str, Any]:
@@ -313,6 +318,7 @@ def train_agent(scenario: Scenario, config: AgentConfig, episodes: Episodes, see
             raise ValueError(f"train_agent: beams={config.beams!r} needs a beamformer exactly when not 'actor'")
         records = train_apg(agent.actor, agent.actor_optimiser, agent.rng, config, scenario, episodes, beamformer,
                             on_episode, checkpoint_every, lambda steps: on_checkpoint(agent, steps))
+        agent.gradient_steps = config.gradient_steps
         agent.finished_episodes = config.gradient_steps * config.batch_episodes
         agent.finished_slots = agent.finished_episodes * scenario.n_slots
         return agent, records

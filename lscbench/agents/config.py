@@ -138,6 +138,14 @@ class AgentConfig:
         steps = math.ceil(self.gradient_steps * train_episodes / APG_REFERENCE_TRAIN_EPISODES)
         return dataclasses.replace(self, gradient_steps=max(1, steps))
 
+    def for_simulated_episodes(self, simulated_episodes: int) -> "AgentConfig":
+        """The configuration that simulates ``simulated_episodes`` episodes in training (methods.md §9's budgets):
+        APG takes ⌈simulated_episodes / batch_episodes⌉ gradient steps; DDPG and AC2 play that many episodes
+        whatever their configuration, so theirs is unchanged."""
+        if self.algorithm != "apg":
+            return self
+        return dataclasses.replace(self, gradient_steps=math.ceil(simulated_episodes / self.batch_episodes))
+
     def design(self, scenario: Scenario) -> Scenario:
         """``scenario`` with Γ_min raised by ``snr_margin_db``: the requirement APG's training return and
         ``apg-hybrid``'s λ fits aim at, so that meeting it on train leaves a margin on eval."""

@@ -113,6 +113,8 @@ class Comparison:
     versus: list[tuple[str, str]]
     episodes: int
     seed: int
+    simulated_episodes: int | None
+    """Every learner's budget of simulated episodes, or None for each one's own."""
 
 
 def run(
@@ -123,6 +125,7 @@ def run(
     profile: str = "quick",
     episodes: int = 16,
     runs: int | None = None,
+    simulated_episodes: int | None = None,
     seed: int = 0,
     jobs: int | None = None,
     executor: str = "local",
@@ -140,7 +143,8 @@ def run(
     methods: names (``"a,b"``, a list, or ``"all"``); scenario: a preset name, a TOML path or a ``Scenario``;
     overrides: field → value applied to it; sweeps: field → values, run as the cross product (the first varying
     slowest); profile: ``smoke``, ``quick`` or ``paper``; episodes: eval episodes (≥ 1) under base ``seed`` (≥ 0);
-    runs: per learning method (None: the profile's); jobs: local worker processes (None: the CPUs); executor:
+    runs: per learning method (None: the profile's); simulated_episodes: every learner's budget of simulated
+    episodes over the profile's train episodes (None: each learner's own); jobs: local worker processes (None: the CPUs); executor:
     ``local`` or ``ray`` (at ``ray_address``, or a local instance); device: torch device of the learners.
     out: where the results directory is written (None: nowhere; the units go to a temporary folder); resume: keep
     the units already finished in ``out``. versus: pairs (A, B) whose P(A > B) in feasible sum-rate is reported.
@@ -159,8 +163,8 @@ def run(
     with contextlib.ExitStack() as stack:
         folder = Path(out) if out is not None else Path(stack.enter_context(
             tempfile.TemporaryDirectory(prefix="lscbench-run-"))) / "results"
-        comparison = plan_comparison(methods, scenario, overrides, sweeps, profile, episodes, runs, seed, jobs,
-                                     executor, ray_address, device, resume, versus,
+        comparison = plan_comparison(methods, scenario, overrides, sweeps, profile, episodes, runs,
+                                     simulated_episodes, seed, jobs, executor, ray_address, device, versus,
                                      folder / "agents" if save_agents else None)
         units = comparison.units
         todo = longest_first([u for u in units if not (resume and finished(folder, u))])
@@ -178,8 +182,8 @@ def run(
         return dataclasses.replace(results, out=Path(out) if out is not None else None)
 
 
-def plan_comparison(names, scenario, overrides, sweeps, profile, episodes, runs, seed, jobs, executor,
-                    ray_address, device, resume, versus, agents_dir: Path | None) -> Comparison:
+def plan_comparison(names, scenario, overrides, sweeps, profile, episodes, runs, simulated_episodes, seed, jobs,
+                    executor, ray_address, device, versus, agents_dir: Path | None) -> Comparison:
     """Validate every argument of ``run`` before any work starts (harness §4); the units to run."""
     names = methods.parse_method_list(names if isinstance(names, str) else ",".join(names))
     base = scenario if isinstance(scenario, Scenario) else Scenario.from_name_or_path(str(scenario))
@@ -190,7 +194,8 @@ def plan_comparison(names, scenario, overrides, sweeps, profile, episodes, runs,
             raise ConfigError(f"sweeps: {field} is also given in overrides; give it in one place")
     scenarios = sweep_scenarios(base, sweeps)
     budget = get_profile(profile)
-    for name, value, low in (("episodes", episodes, 1), ("runs", runs, 1), ("seed", seed, 0), ("jobs", jobs, 1)):
+    for name, value, low in (("episodes", episodes, 1), ("runs", runs, 1), ("simulated_episodes", simulated_episodes, 1),
+                             ("seed", seed, 0), ("jobs", jobs, 1)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low):
             raise ConfigError(f"{name}: must be an integer >= {low}, got {value!r}")
     check_device(device)
@@ -206,7 +211,8 @@ def plan_comparison(names, scenario, overrides, sweeps, profile, episodes, runs,
     pairs = [check_pair(pair, names) for pair in versus]
     runs = runs or budget.runs
     units = [
-        Unit(name, run, point, episodes, seed, budget, device, None if agents_dir is None else str(agents_dir), block)
+        Unit(name, run, point, episodes, seed, budget, device, None if agents_dir is None else str(agents_dir), block,
+             simulated_episodes if methods.get(name).learning else None)
         for point in scenarios
         for name in names
         for run in range(runs if methods.get(name).learning else 1)  # runs differ only in training seeds
@@ -215,7 +221,7 @@ def plan_comparison(names, scenario, overrides, sweeps, profile, episodes, runs,
     columns = [point.columns() for point in scenarios]
     swept = [name for name in columns[0] if len({c[name] for c in columns}) > 1]
     return Comparison(base, sweeps, scenarios, units, dict(dataclasses.asdict(budget), runs=runs), swept, pairs,
-                      episodes, seed)
+                      episodes, seed, simulated_episodes)
 
 
 def sweep_scenarios(base: Scenario, sweeps: Mapping[str, Sequence[Any]]) -> list[Scenario]:
@@ -286,7 +292,8 @@ def training_display(bar: tqdm) -> Callable[[Unit, dict], None]:
 def execute(todo: list[Unit], comparison: Comparison, out: Path, executor: str, jobs: int, progress: bool) -> None:
     """Run ``todo`` on ``executor``, writing each unit's results under ``out`` as soon as it finishes."""
     budget = comparison.profile["training_episodes"]
-    n_training = sum(methods.get(u.method).training_records(budget) for u in todo if methods.get(u.method).learning)
+    n_training = sum(methods.get(u.method).training_records(budget, u.simulated_episodes) for u in todo
+                     if methods.get(u.method).learning)
     with tqdm(total=n_training, desc="training", unit="ep", file=sys.stderr, disable=not (n_training and progress)
               ) as tbar, tqdm(total=sum(u.episode_range[1] - u.episode_range[0] for u in todo), desc="episodes",
                               unit="ep", file=sys.stderr, disable=not progress) as bar:
@@ -353,6 +360,7 @@ def collect(comparison: Comparison, out: Path, todo: list[Unit], started: dateti
         "sweep": comparison.sweeps,
         "scenarios": [dict(s.to_dict(), scenario_hash=s.content_hash()) for s in comparison.scenarios],
         "profile": comparison.profile,
+        "simulated_episodes": comparison.simulated_episodes,
         "methods": list(dict.fromkeys(u.method for u in units)),
         "episodes": comparison.episodes,
         "seed": comparison.seed,

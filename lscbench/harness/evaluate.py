@@ -44,6 +44,8 @@ class Unit:
     block: tuple[int, int] | None = None
     """Eval episodes first … stop−1 only, for a method whose eval episodes are split across units (harness §3);
     None: all ``n_episodes``."""
+    simulated_episodes: int | None = None
+    """A learner's budget of simulated episodes over the profile's train episodes (methods.md §9); None: its own."""
 
     @property
     def episode_range(self) -> tuple[int, int]:
@@ -73,6 +75,7 @@ class Unit:
             "seed": self.seed,
             "profile": dataclasses.asdict(self.profile),
             **({} if self.block is None else {"block": list(self.block)}),
+            **({} if self.simulated_episodes is None else {"simulated_episodes": self.simulated_episodes}),
             **({"settings": settings} if settings else {}),  # only where a method has any: other keys stay
         }
 
@@ -254,14 +257,15 @@ def run_unit(
     s = unit.scenario
     episodes = unit.eval_episodes()
     method: Method = methods.get(unit.method)
-    fit_error = None
+    fit_error, used = None, {}
     tic = time.perf_counter()
     try:
         p = unit.profile
         context = FitContext(unit.run, unit.seed + unit.run, p.training_episodes, p.fit_episodes, unit.device,
-                             on_training_episode=on_training)
+                             unit.simulated_episodes, on_training_episode=on_training)
         result.curves = [dict(r, method=unit.method, run=unit.run) for r in method.fit(s, context)]
         result.fitted = method.fitted_parameters()
+        used = method.training_used()
         if unit.agents_dir is not None and method.learning:
             method.save(Path(unit.agents_dir) / unit.label)
     except Exception:
@@ -294,7 +298,7 @@ def run_unit(
                 )
             record, decide_ms, status = failed_record(), float("nan"), "error"
         result.episodes.append(
-            dict(keys, **record, decide_ms=decide_ms, status=status, wall_s=time.perf_counter() - tic)
+            dict(keys, **record, **used, decide_ms=decide_ms, status=status, wall_s=time.perf_counter() - tic)
         )
         on_episode()
     return result

@@ -40,7 +40,7 @@ def estimated_seconds(unit: Unit) -> float:
     method, s = methods.get(unit.method), unit.scenario
     first, stop = unit.episode_range
     size = s.n_antennas * s.n_uavs * s.n_slots / _default_size()
-    return size * (method.fit_work(unit.profile) * method.fit_seconds_per_episode
+    return size * (method.fit_work(unit.profile, unit.simulated_episodes) * method.fit_seconds_per_episode
                    + (stop - first) * method.eval_seconds_per_episode)
 
 

@@ -121,6 +121,10 @@ def probability_of_improvement(
     return Improvement(x, y, float(values.mean()), low, high, int(values.size))
 
 
+TRAINING_USED = ("train_episodes", "simulated_episodes", "gradient_steps")
+"""What a learner's training used (``Method.training_used``), columns of its episode rows and of the summary."""
+
+
 def normalised_score(value, floor, ceiling):
     """(F − F_random) / (F_oracle − F_random): 0 at the random reference, 1 at the oracle; scalars or arrays."""
     return (value - floor) / (ceiling - floor)
@@ -144,7 +148,9 @@ def summary_table(
     (F_oracle − F_random) of the mean feasible sum-rate F, and F as a share of the oracle's (``of_oracle``), where
     the scenario has both (NaN without an oracle); mean bf_efficiency and sensing_snr_db; the worst UAV–UAV and
     UAV–target distances (m) and the mean number of violations per episode; median decide_ms; total training
-    seconds; the counts of failed episodes and of slots whose solver reported a warning.
+    seconds and, for a learner, what its training used (methods.md §9: distinct ``train_episodes``,
+    ``simulated_episodes`` and ``gradient_steps``, the mean over its runs; NaN for older units, which lack them);
+    the counts of failed episodes and of slots whose solver reported a warning.
     """
     rows = []
     for (scenario_hash, method), group in episodes.groupby(["scenario_hash", "method"], sort=False):
@@ -177,6 +183,7 @@ def summary_table(
             "violations_mean": ok["n_collisions"].mean(),
             "decide_ms_median": ok["decide_ms"].median(),
             "train_s": train_s.get((scenario_hash, method), 0.0),
+            **{name: group[name].mean() if name in group else float("nan") for name in TRAINING_USED},
         })
         row["errors"] = int((group["status"] != "ok").sum())
         if "solver_warnings" in group:  # slots whose solver said "inaccurate" or failed (older results lack it)
@@ -206,12 +213,13 @@ def summary_table(
 def terminal_table(table: pd.DataFrame, by: list[str] = ()) -> str:
     """The summary's headline columns as fixed-width text for a terminal of 120 columns: the scenario columns
     ``by``, method, feasible %, the mean feasible sum-rate with its IQM and interval, the raw mean, the share of
-    the oracle's, median decide_ms and training seconds; ``summary.md`` and ``summary.csv`` hold every column."""
+    the oracle's, median decide_ms, training seconds and a learner's simulated episodes; ``summary.md`` and
+    ``summary.csv`` hold every column."""
     def number(value, digits: int = 1) -> str:
         return "—" if pd.isna(value) else f"{value:.{digits}f}"
 
-    header = [*by, "method", "feas %", "feasible sum-rate", "IQM [95 % CI]", "raw", "of oracle", "decide ms",
-              "train s"]
+    header = [*by, "method", "feas %", "feasible rate", "IQM [95 % CI]", "raw", "of oracle", "ms/slot", "train s",
+              "sim ep"]
     lines = []
     for row in table.to_dict("records"):
         of = row.get("of_oracle", float("nan"))
@@ -220,7 +228,8 @@ def terminal_table(table: pd.DataFrame, by: list[str] = ()) -> str:
                       f"{number(row['feasible_sum_rate_iqm'])} [{number(row['iqm_ci_low'])}, "
                       f"{number(row['iqm_ci_high'])}]",
                       number(row["sum_rate_mean"]), "—" if pd.isna(of) else f"{100 * of:.1f} %",
-                      number(row["decide_ms_median"], 2), number(row["train_s"], 0)])
+                      number(row["decide_ms_median"], 2), number(row["train_s"], 0),
+                      number(row.get("simulated_episodes", float("nan")), 0)])
     widths = [max(len(cells[i]) for cells in [header, *lines]) for i in range(len(header))]
     text_columns = len(by) + 1  # scenario values and the method name read left-aligned
 

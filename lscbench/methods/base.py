@@ -76,6 +76,9 @@ class FitContext:
     """The profile's budget for the model-based fits that solve SCA on train episodes."""
     device: str = "cpu"
     """Torch device for learning methods."""
+    simulated_episodes: int | None = None
+    """The episodes a learner simulates over its ``training_episodes`` (rollouts of the env or the model, counted
+    with repetition; methods.md §9's budgets), or None for the learner's own budget."""
     on_training_episode: Callable[[dict[str, Any]], None] = lambda record: None
     """Called with each training episode's record as soon as it exists (progress reporting)."""
 
@@ -141,9 +144,9 @@ class Method:
         ``--resume`` never keeps a unit made under other settings; none by default."""
         return {}
 
-    def fit_work(self, profile: Profile) -> int:
+    def fit_work(self, profile: Profile, simulated_episodes: int | None = None) -> int:
         """The episodes ``fit`` works through at ``profile``, which ``fit_seconds_per_episode`` prices: the
-        profile's fit episodes (the λ fits); a learner counts its training records."""
+        profile's fit episodes (the λ fits); a learner counts its training records (at ``simulated_episodes``)."""
         return profile.fit_episodes
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
@@ -152,6 +155,12 @@ class Method:
 
     def fitted_parameters(self) -> dict:
         """Values fitted on the train split (λ, ρ, …), recorded in meta.json."""
+        return {}
+
+    def training_used(self) -> dict:
+        """What ``fit`` trained on, for a learner: ``train_episodes`` (distinct train episodes), ``simulated_episodes``
+        (episodes played in the env or rolled out through the model, with repetition) and ``gradient_steps``
+        (optimiser steps of its main network); the harness adds them to every eval record. None by default."""
         return {}
 
     def save(self, directory: Path) -> None:

@@ -42,6 +42,7 @@ class LearningMethod(CausalMethod):
 
     def __init__(self) -> None:
         self.agent: Agent | None = None
+        self.used: dict = {}
 
     @classmethod
     def config(cls) -> AgentConfig:
@@ -56,29 +57,39 @@ class LearningMethod(CausalMethod):
         """The configuration this method trains with on ``scenario`` at quick's number of train episodes."""
         return self.config()
 
-    def training_records(self, training_episodes: int) -> int:
-        """How many training records ``fit`` reports: one per train episode, or one per APG gradient step."""
-        config = self.config().for_train_episodes(training_episodes)
-        return config.gradient_steps if config.algorithm == "apg" else training_episodes
+    def training_records(self, training_episodes: int, simulated_episodes: int | None = None) -> int:
+        """How many training records ``fit`` reports: one per simulated episode (by default one per train episode),
+        or one per APG gradient step."""
+        config = budgeted(self.config(), training_episodes, simulated_episodes)
+        return config.gradient_steps if config.algorithm == "apg" else simulated_episodes or training_episodes
 
-    def fit_work(self, profile: Profile) -> int:
-        return self.training_records(profile.training_episodes)
+    def fit_work(self, profile: Profile, simulated_episodes: int | None = None) -> int:
+        return self.training_records(profile.training_episodes, simulated_episodes)
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         return self.train(scenario, context)
+
+    def training_used(self) -> dict:
+        return self.used
 
     def train(self, scenario: Scenario, context: FitContext, beamformer=None) -> list[dict]:
         """Train ``self.agent`` on the profile's train episodes; ``beamformer`` (a ``rollout.Beamformer``) chooses the
         beams of APG's training rollouts when the config's come from the engine."""
         from lscbench.agents import train_agent  # torch loads here, not when the methods are listed
 
-        config = self.agent_config(scenario).for_train_episodes(context.training_episodes)
+        config = budgeted(self.agent_config(scenario), context.training_episodes, context.simulated_episodes)
         episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
-        every = max(1, self.training_records(context.training_episodes) // VAL_CHECKPOINTS)
+        if config.algorithm != "apg" and context.simulated_episodes is not None:
+            # DDPG and AC2 play the train episodes in order, and again from the first, until the budget is spent.
+            episodes = episodes.select(np.arange(context.simulated_episodes) % len(episodes))
+        every = max(1, self.training_records(context.training_episodes, context.simulated_episodes)
+                    // VAL_CHECKPOINTS)
         # apg-hybrid's actor beams are not the ones it plays: a val score of them would describe another policy.
         curve = ValCurve(scenario, context.base_seed, every if config.beams == "actor" else 0)
         self.agent, records = train_agent(scenario, config, episodes, context.training_seed, context.device,
                                           context.on_training_episode, beamformer, curve.every, curve)
+        self.used = {"train_episodes": len(set(episodes.index.tolist())),
+                     "simulated_episodes": self.agent.finished_episodes, "gradient_steps": self.agent.gradient_steps}
         return curve.annotate(records)
 
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> "LearnedPolicy":
@@ -90,6 +101,12 @@ class LearningMethod(CausalMethod):
         if self.agent is None:
             raise RuntimeError(f"{self.name}: save before fit")
         self.agent.save(directory, self.name)
+
+
+def budgeted(config: AgentConfig, training_episodes: int, simulated_episodes: int | None) -> AgentConfig:
+    """``config`` at a profile's ``training_episodes`` and, when given, a budget of ``simulated_episodes``."""
+    config = config.for_train_episodes(training_episodes)
+    return config if simulated_episodes is None else config.for_simulated_episodes(simulated_episodes)
 
 
 def configuration_text(config: AgentConfig) -> str:
@@ -227,8 +244,8 @@ class TunedDeepLSC(LearningMethod):
     def configuration(cls) -> str:
         return "the configuration python -m lscbench.tune committed for the scenario (lscbench/agents/tuned/)"
 
-    def training_records(self, training_episodes: int) -> int:
-        return training_episodes  # the study tunes DDPG or AC2: one record per train episode
+    def training_records(self, training_episodes: int, simulated_episodes: int | None = None) -> int:
+        return simulated_episodes or training_episodes  # the study tunes DDPG or AC2: one record per episode
 
     def check(self, scenario: Scenario) -> None:
         load_tuned(scenario)

@@ -125,7 +125,7 @@ class ZFDirect(CausalMethod):
     def __init__(self) -> None:
         self.share = 0.0
 
-    def fit_work(self, profile: Profile) -> int:
+    def fit_work(self, profile: Profile, simulated_episodes: int | None = None) -> int:
         return profile.training_episodes  # the share is fitted on every training episode's direct flights
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:

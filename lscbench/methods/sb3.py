@@ -89,6 +89,7 @@ class SB3Method(CausalMethod):
     def __init__(self) -> None:
         self.model = None
         self.formulation = SHAPED if self.shaped else Formulation()
+        self.used: dict = {}
 
     @classmethod
     def configuration(cls) -> str:
@@ -100,11 +101,14 @@ class SB3Method(CausalMethod):
             raise ConfigError(f"{self.name}: needs the optional extra '{EXTRA}' (stable-baselines3, sb3-contrib); "
                               f"pip install 'lscbench[{EXTRA}]'")
 
-    def training_records(self, training_episodes: int) -> int:
-        return training_episodes
+    def training_records(self, training_episodes: int, simulated_episodes: int | None = None) -> int:
+        return simulated_episodes or training_episodes
 
-    def fit_work(self, profile: Profile) -> int:
-        return self.training_records(profile.training_episodes)
+    def fit_work(self, profile: Profile, simulated_episodes: int | None = None) -> int:
+        return self.training_records(profile.training_episodes, simulated_episodes)
+
+    def training_used(self) -> dict:
+        return self.used
 
     def make_env(self, scenario: Scenario, episodes, on_episode):
         """The training env: ``LSCEnv`` over ``episodes`` in order, wrapped as the formulation says, recording
@@ -123,10 +127,11 @@ class SB3Method(CausalMethod):
             context.on_training_episode(records[-1])
 
         episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
-        env = self.make_env(scenario, episodes, on_episode)
+        env = self.make_env(scenario, episodes, on_episode)  # the train episodes in order, then again
+        simulated = context.simulated_episodes or context.training_episodes
         kwargs = copy.deepcopy(self.learner.kwargs)  # SB3 writes into policy_kwargs (SAC adds use_sde)
         if "n_steps" in kwargs:
-            kwargs["n_steps"] = rollout_slots(context.training_episodes, scenario.n_slots, kwargs["n_steps"])
+            kwargs["n_steps"] = rollout_slots(simulated, scenario.n_slots, kwargs["n_steps"])
             # the largest mini-batch up to the configured one that divides the rollout (no truncated batch)
             kwargs["batch_size"] = largest_divisor(kwargs["n_steps"], kwargs["batch_size"])
         if self.learner.action_noise is not None:
@@ -140,7 +145,14 @@ class SB3Method(CausalMethod):
 
         # SB3's default logger makes an empty tempdir/SB3-<time> folder per learn(); this one writes nowhere.
         self.model.set_logger(Logger(folder=None, output_formats=[]))
-        self.model.learn(total_timesteps=context.training_episodes * scenario.n_slots)
+        # A gradient step is a step of the critic's optimiser (TD3, SAC) or of the policy's (PPO: one per mini-batch).
+        steps: list[int] = []
+        hook = getattr(self.model, "critic", self.model.policy).optimizer.register_step_post_hook(
+            lambda *args: steps.append(1))
+        self.model.learn(total_timesteps=simulated * scenario.n_slots)
+        hook.remove()
+        self.used = {"train_episodes": min(simulated, context.training_episodes), "simulated_episodes": len(records),
+                     "gradient_steps": len(steps)}
         return records
 
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> "SB3Policy":
