@@ -31,24 +31,28 @@ class BatchVecEnv(VecEnv):
     the episode, which ``on_episode`` also receives with the return the learner was paid.
 
     Observations are float32 (num_envs, obs_dim); actions (num_envs, action_dim) in [−1, 1], read as the
-    formulation says; rewards float32 (num_envs,), as SB3 stores them.
+    formulation says; rewards float32 (num_envs,), as SB3 stores them. With a ``beamformer`` (H_c (B, N, M), h_s
+    (B, N) → W (B, N, M+N)) the learner chooses the headings alone: an action is the M headings a = π y, and every
+    slot's beams are the beamformer's (the hybrid learners of methods.md §9).
     """
 
     render_mode = None
 
     def __init__(self, scenario: Scenario, episodes: Episodes, num_envs: int, straight_rule: bool = True,
                  reward: RewardConfig = RewardConfig(), formulation: Formulation = Formulation(),
-                 safety: bool = False, on_episode: Callable[[dict[str, Any]], None] = lambda record: None) -> None:
+                 safety: bool = False, on_episode: Callable[[dict[str, Any]], None] = lambda record: None,
+                 beamformer: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ConfigError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
         self.scenario, self.episodes = scenario, episodes
         self.options = dict(straight_rule=straight_rule, reward=reward, formulation=formulation, safety=safety)
-        self.on_episode = on_episode
+        self.on_episode, self.beamformer = on_episode, beamformer
         self.played = 0
         self.core: BatchEnv | None = None
         self.actions: np.ndarray | None = None
         observations = gym.spaces.Box(-np.inf, np.inf, shape=(formulation.state_dim(scenario),), dtype=np.float32)
-        actions = gym.spaces.Box(-1.0, 1.0, shape=(formulation.action_dim(scenario),), dtype=np.float32)
+        dim = scenario.n_uavs if beamformer is not None else formulation.action_dim(scenario)
+        actions = gym.spaces.Box(-1.0, 1.0, shape=(dim,), dtype=np.float32)
         super().__init__(num_envs, observations, actions)
 
     def reset(self) -> np.ndarray:
@@ -65,7 +69,11 @@ class BatchVecEnv(VecEnv):
     def step_wait(self):
         if self.core is None or self.actions is None:
             raise RuntimeError("BatchVecEnv: step_wait without reset() and step_async()")
-        obs, reward, done, info = self.core.step(self.actions)
+        if self.beamformer is None:
+            obs, reward, done, info = self.core.step(self.actions)
+        else:
+            Hc, hs, _ = self.core.current_state()
+            obs, reward, done, info = self.core.step_decoded(self.beamformer(Hc, hs), np.pi * self.actions)
         self.actions = None
         infos = [{key: value[i] for key, value in info.items() if key != "slot_rewards"}
                  for i in range(self.num_envs)]

@@ -88,6 +88,21 @@ def zf_share_beams(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario, share: fl
     return np.concatenate([np.sqrt(1.0 - share) * Wc, np.sqrt(share) * Ws], axis=-1)
 
 
+def fit_sensing_share(Hc: np.ndarray, hs: np.ndarray, scenario: Scenario) -> float:
+    """The smallest share ρ of P_max on ``zf_share_beams``' sensing beam that meets the requirement on the flights
+    of 95 % of the given episodes, Hc (E, T, N, M) and hs (E, T, N)."""
+    s = scenario
+    # SNR is linear in ρ: SNR(ρ) = (1−ρ)·a + ρ·b, per slot. The null-space beam of methods.md §2 can sense
+    # less than the communication beams leak (b < a: the target lies nearly in the UAVs' span), so SNR may
+    # fall with ρ and "the smallest share that meets it" is no threshold: each episode meets the requirement
+    # on an interval of ρ, and the fit counts coverage on those intervals.
+    snr = lambda share: sensing_snr(hs, zf_share_beams(Hc, hs, s, share), s.noise_gbs_w, s.sensing_gain_lin)  # noqa: E731
+    a, b = snr(0.0), snr(1.0)
+    if s.sensing_constraint == "average":
+        a, b = a.mean(axis=-1, keepdims=True), b.mean(axis=-1, keepdims=True)
+    return smallest_covering_share(*share_intervals(a, b, s.snr_min_lin))
+
+
 def direct_flight_channels(scenario: Scenario, episodes: Episodes) -> tuple[np.ndarray, np.ndarray]:
     """Channels of the direct flights (methods.md §2): H_c (n, T, N, M) and h_s (n, T, N) for slots 0 … T−1."""
     s = scenario
@@ -129,18 +144,8 @@ class ZFDirect(CausalMethod):
         return profile.training_episodes  # the share is fitted on every training episode's direct flights
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
-        s = scenario
-        episodes = make_episodes(s, context.training_episodes, seed=context.training_seed, split="train")
-        Hc, hs = direct_flight_channels(s, episodes)
-        # SNR is linear in ρ: SNR(ρ) = (1−ρ)·a + ρ·b, per slot. The null-space beam of methods.md §2 can sense
-        # less than the communication beams leak (b < a: the target lies nearly in the UAVs' span), so SNR may
-        # fall with ρ and "the smallest share that meets it" is no threshold: each episode meets the requirement
-        # on an interval of ρ, and the fit counts coverage on those intervals.
-        snr = lambda share: sensing_snr(hs, zf_share_beams(Hc, hs, s, share), s.noise_gbs_w, s.sensing_gain_lin)  # noqa: E731
-        a, b = snr(0.0), snr(1.0)
-        if s.sensing_constraint == "average":
-            a, b = a.mean(axis=-1, keepdims=True), b.mean(axis=-1, keepdims=True)
-        self.share = smallest_covering_share(*share_intervals(a, b, s.snr_min_lin))
+        episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
+        self.share = fit_sensing_share(*direct_flight_channels(scenario, episodes), scenario)
         return []
 
     def fitted_parameters(self) -> dict:

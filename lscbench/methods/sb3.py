@@ -16,16 +16,19 @@ from __future__ import annotations
 import copy
 import importlib
 import importlib.util
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from lscbench.encoding import Formulation, state_scale
-from lscbench.env import LSCEnv, RecordEpisodes, SafetyLayer, with_options
-from lscbench.episodes import make_episodes
+from lscbench.env import BatchEnv, LSCEnv, RecordEpisodes, SafetyLayer, with_options
+from lscbench.episodes import make_episodes, straight_flight_channels
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
+from lscbench.methods.model_based import EngineBeams, fit_lambda, fit_sensing_share, zf_share_beams
 from lscbench.methods.registry import register
+from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.profiles import Profile
 
@@ -119,6 +122,13 @@ class SB3Method(CausalMethod):
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         self.check(scenario)
+        episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
+        return self.learn(scenario, context, lambda on_episode: self.make_env(scenario, episodes, on_episode))
+
+    def learn(self, scenario: Scenario, context: FitContext, make_env: Callable[[Callable], Any],
+              rollout_envs: int = 1) -> list[dict]:
+        """Train ``self.model`` for the budget on the env ``make_env(on_episode)`` (which plays the train episodes in
+        order, then again, ``rollout_envs`` at a time, and reports each finished one); the training records."""
         algorithm = getattr(importlib.import_module(self.learner.module), self.learner.algorithm)
         records: list[dict] = []
 
@@ -126,14 +136,14 @@ class SB3Method(CausalMethod):
             records.append(dict(record, episode=len(records)))
             context.on_training_episode(records[-1])
 
-        episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
-        env = self.make_env(scenario, episodes, on_episode)  # the train episodes in order, then again
+        env = make_env(on_episode)
         simulated = context.simulated_episodes or context.training_episodes
         kwargs = copy.deepcopy(self.learner.kwargs)  # SB3 writes into policy_kwargs (SAC adds use_sde)
-        if "n_steps" in kwargs:
-            kwargs["n_steps"] = rollout_slots(simulated, scenario.n_slots, kwargs["n_steps"])
+        if "n_steps" in kwargs:  # per env: a rollout is rollout_envs times as long
+            kwargs["n_steps"] = rollout_slots(simulated // rollout_envs, scenario.n_slots,
+                                              kwargs["n_steps"] // rollout_envs)
             # the largest mini-batch up to the configured one that divides the rollout (no truncated batch)
-            kwargs["batch_size"] = largest_divisor(kwargs["n_steps"], kwargs["batch_size"])
+            kwargs["batch_size"] = largest_divisor(kwargs["n_steps"] * rollout_envs, kwargs["batch_size"])
         if self.learner.action_noise is not None:
             from stable_baselines3.common.noise import NormalActionNoise
 
@@ -177,7 +187,8 @@ class SB3Policy:
         self.uav_end, self.scale = uav_end, state_scale(scenario)
         self.recurrent, self.memory = recurrent, None
 
-    def decide(self, state: SlotState) -> Decision:
+    def act(self, state: SlotState) -> np.ndarray:
+        """The model's deterministic action for the slot's observation, (action_dim,)."""
         s, f = self.scenario, self.formulation
         obs = f.observe(state.Hc[None], state.hs[None], state.positions[None], state.t, self.uav_end[None], s,
                         self.scale)
@@ -186,8 +197,92 @@ class SB3Policy:
                                                      deterministic=True)
         else:
             action, _ = self.model.predict(obs, deterministic=True)
-        W, headings = f.decode(np.asarray(action, dtype=float), state.Hc[None], state.hs[None], s)
+        return np.asarray(action, dtype=float)[0]
+
+    def decide(self, state: SlotState) -> Decision:
+        W, headings = self.formulation.decode(self.act(state)[None], state.Hc[None], state.hs[None], self.scenario)
         return Decision(W[0], headings[0])
+
+
+HYBRID_FORMULATION = Formulation(observe_mission=True)
+"""What a hybrid learner sees: the state, each UAV's offset to its destination and the time left, which headings
+need to plan a mission's end."""
+HYBRID_ENVS = 20
+"""Train episodes a hybrid plays at once through ``BatchVecEnv`` (at most; a divisor of its budget)."""
+HYBRID_SNR_MARGIN_DB = 0.5
+"""The margin on Γ_min of a hybrid's λ and share fits, as ``apg-hybrid``'s (``AgentConfig.snr_margin_db``)."""
+
+
+class SB3Hybrid(SB3Method):
+    """A hybrid model-free learner (methods.md §9): an SB3 learner chooses the M headings and every slot's beams
+    are optimised. In training the beams are closed-form, ``zf_share_beams`` (regularised zero-forcing with the
+    sensing share fitted on the train split's straight flights), 0.005 ms per slot against the engine's 4 to 7; at
+    evaluation they come from the engine at a λ fitted, as ``apg-hybrid``'s, on the learned flights of the fit
+    episodes, polished by SDR/SCA. Both fits aim at Γ_min raised by ``HYBRID_SNR_MARGIN_DB``."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.formulation = HYBRID_FORMULATION
+        self.share, self.lam, self.regimes = 0.0, 0.0, []
+
+    @classmethod
+    def configuration(cls) -> str:
+        return (f"{cls.learner.algorithm} ({cls.learner.policy}) choosing the headings; beams from zero-forcing "
+                "in training, from the engine at a fitted λ at evaluation")
+
+    def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
+        from lscbench.vec_env import BatchVecEnv  # Stable-Baselines3 loads here, with the extra
+
+        self.check(scenario)
+        design = scenario.replace(snr_min=scenario.snr_min + HYBRID_SNR_MARGIN_DB)
+        episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
+        self.share = fit_sensing_share(*straight_flight_channels(scenario, episodes), design)
+        simulated = context.simulated_episodes or context.training_episodes
+        envs = largest_divisor(simulated, HYBRID_ENVS)
+        records = self.learn(scenario, context, lambda on_episode: BatchVecEnv(
+            scenario, episodes, envs, formulation=self.formulation, safety=self.safety, on_episode=on_episode,
+            beamformer=self.training_beams(scenario)), rollout_envs=envs)
+        fit = make_episodes(scenario, context.fit_episodes, seed=context.training_seed, split="train")
+        flown = self.fly(scenario, fit).positions
+        self.lam, self.regimes = fit_lambda(uav_channels(flown[:, :-1], scenario),
+                                            channel_vector(fit.target[:, :-1], scenario), design)
+        return records
+
+    def training_beams(self, scenario: Scenario) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        return lambda Hc, hs: zf_share_beams(Hc, hs, scenario, self.share)
+
+    def fly(self, scenario: Scenario, episodes) -> BatchEnv:
+        """``episodes`` played by the trained headings and the training beams; the finished env."""
+        env = BatchEnv(scenario, episodes, formulation=self.formulation, safety=self.safety)
+        obs, beams = env.reset(), self.training_beams(scenario)
+        for _ in range(scenario.n_slots):
+            action, _ = self.model.predict(obs, deterministic=True)
+            Hc, hs, _ = env.current_state()
+            obs, _, _, _ = env.step_decoded(beams(Hc, hs), np.pi * np.asarray(action, dtype=float))
+        return env
+
+    def fitted_parameters(self) -> dict:
+        return {"sensing_share": self.share, "lambda": self.lam, "fit_episodes": len(self.regimes),
+                "train_regimes": self.regimes}
+
+    def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> "HybridSB3Policy":
+        if self.model is None:
+            raise RuntimeError(f"{self.name}: start_episode before fit")
+        design = scenario.replace(snr_min=scenario.snr_min + HYBRID_SNR_MARGIN_DB)
+        return HybridSB3Policy(SB3Policy(self.model, self.formulation, scenario, mission.uav_end, recurrent=False),
+                               EngineBeams(design, self.lam))
+
+
+class HybridSB3Policy:
+    """Headings from the trained model, beams from the engine at the fitted λ (SDR/SCA-polished)."""
+
+    def __init__(self, headings: SB3Policy, beams: EngineBeams) -> None:
+        self.headings, self.beams = headings, beams
+
+    def decide(self, state: SlotState) -> Decision:
+        action = self.headings.act(state)
+        W, status = self.beams.beams(state)
+        return Decision(W, np.pi * action, solver_status=status)
 
 
 def _register(key: str, shaped: bool) -> None:
@@ -203,3 +298,7 @@ def _register(key: str, shaped: bool) -> None:
 for _key in SETTINGS:
     for _shaped in (False, True):
         _register(_key, _shaped)
+for _key in ("td3", "ppo"):  # the hybrid learners of methods.md §9: model-free headings, optimised beams
+    register(type(f"SB3Hybrid_{_key}", (SB3Hybrid,), {
+        "name": f"{_key}-hybrid", "learner": SETTINGS[_key], "__module__": __name__,
+        "__doc__": f"Stable-Baselines3's {SETTINGS[_key].algorithm} choosing the headings, beams optimised."}))
