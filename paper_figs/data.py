@@ -25,7 +25,10 @@ BEYOND = ("apg", "apg-hybrid", "deeplsc-tuned")
 """The learners of methods.md §9 that the whole grid runs."""
 SB3 = tuple(f"sb3-{a}{s}" for a in ("td3", "sac", "ppo", "recurrentppo") for s in ("", "-shaped"))
 """The SB3 reference learners, run on the base scenario only."""
-SAFE = ("random-safe", "deeplsc-safe", "deeplsc-tuned-safe", "apg-safe", "apg-hybrid-safe")
+HYBRIDS = ("ppo-hybrid", "td3-hybrid")
+"""The model-free hybrids (SB3 headings, optimised beams), run on the base scenario only."""
+SAFE = ("random-safe", "deeplsc-safe", "deeplsc-tuned-safe", "apg-safe", "apg-hybrid-safe", "ppo-hybrid-safe",
+        "td3-hybrid-safe")
 """Causal methods played through the safety layer (methods.md §9), run on the base scenario only."""
 DIRECT = "sca-direct"
 """The causal reference: optimised beams on the direct flights (methods.md §3)."""
@@ -62,7 +65,7 @@ class PlannedRun:
 # The paper's grids (§V-C, §V-D) around the base scenario, which is computed once, in its own folder, with the
 # SB3 references beside the grid's methods; figures find each point by its scenario columns, not its folder.
 PLAN = (
-    PlannedRun("default", None, (), RUN_ORDER + SB3 + SAFE),
+    PlannedRun("default", None, (), RUN_ORDER + HYBRIDS + SB3 + SAFE),
     PlannedRun("vs-n_uavs", "n_uavs", (2, 3, 5)),
     PlannedRun("vs-n_slots", "n_slots", (50, 60, 70)),
 )
@@ -170,7 +173,7 @@ def select(frame: pd.DataFrame, base: Scenario, vary: str | None = None) -> pd.D
 
 def methods_present(frame: pd.DataFrame) -> list[str]:
     """The methods in ``frame``: the paper's schemes and the model-based ones in a fixed order, then any other."""
-    known = [*LEARNERS, *BEYOND, *SB3, *MODEL_BASED, RANDOM, *SAFE]
+    known = [*LEARNERS, *BEYOND, *HYBRIDS, *SB3, *MODEL_BASED, RANDOM, *SAFE]
     found = list(dict.fromkeys(frame["method"]))
     return [m for m in known if m in found] + [m for m in found if m not in known]
 

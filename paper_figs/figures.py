@@ -34,6 +34,7 @@ STYLES = {
 for _algorithm, _color in (("td3", "#44AA99"), ("sac", "#999933"), ("ppo", "#AA4499"), ("recurrentppo", "#117733")):
     STYLES[f"sb3-{_algorithm}"] = (_color, "1", (0, (3, 3)))
     STYLES[f"sb3-{_algorithm}-shaped"] = (_color, "4", "-")
+    STYLES[f"{_algorithm}-hybrid"] = (_color, "2", (0, (1, 2)))  # only td3 and ppo have one
 BOUND_STYLE = {"color": "0.45", "linestyle": (0, (6, 2)), "linewidth": 1.6}
 BOUND_LABEL = "DPC bound, oracle's trajectory"
 RATE_LABEL = "sum-rate over the episode [bps/Hz]"
