@@ -144,8 +144,9 @@ def run(
     overrides: field → value applied to it; sweeps: field → values, run as the cross product (the first varying
     slowest); profile: ``smoke``, ``quick`` or ``paper``; episodes: eval episodes (≥ 1) under base ``seed`` (≥ 0);
     runs: per learning method (None: the profile's); simulated_episodes: every learner's budget of simulated
-    episodes over the profile's train episodes (None: each learner's own); jobs: local worker processes (None: the CPUs); executor:
-    ``local`` or ``ray`` (at ``ray_address``, or a local instance); device: torch device of the learners.
+    episodes over the profile's train episodes (None: each learner's own); jobs: local worker processes (None: the
+    CPUs); executor: ``local`` or ``ray`` (at ``ray_address``, or a local instance); device: torch device of the
+    learners.
     out: where the results directory is written (None: nowhere; the units go to a temporary folder); resume: keep
     the units already finished in ``out``. versus: pairs (A, B) whose P(A > B) in feasible sum-rate is reported.
     save_agents: write each trained agent under ``out/agents``. progress: show progress bars on stderr.
@@ -194,8 +195,9 @@ def plan_comparison(names, scenario, overrides, sweeps, profile, episodes, runs,
             raise ConfigError(f"sweeps: {field} is also given in overrides; give it in one place")
     scenarios = sweep_scenarios(base, sweeps)
     budget = get_profile(profile)
-    for name, value, low in (("episodes", episodes, 1), ("runs", runs, 1), ("simulated_episodes", simulated_episodes, 1),
-                             ("seed", seed, 0), ("jobs", jobs, 1)):
+    checked = (("episodes", episodes, 1), ("runs", runs, 1), ("simulated_episodes", simulated_episodes, 1),
+               ("seed", seed, 0), ("jobs", jobs, 1))
+    for name, value, low in checked:
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low):
             raise ConfigError(f"{name}: must be an integer >= {low}, got {value!r}")
     check_device(device)
