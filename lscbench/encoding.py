@@ -108,7 +108,12 @@ def decode_action(y, scenario: Scenario):
     A = xp.empty(batch + (n, m + n), dtype=xp.complex128, device=array_device(y))
     A[..., :m] = comm[..., 0, :, :] + 1j * comm[..., 1, :, :]  # slices of one array: a concatenation was slower
     A[..., m:] = sens[..., 0, :, :] + 1j * sens[..., 1, :, :]
-    return scale_to_power(A, scenario.p_max_w), math.pi * y[..., 2 * nm + 2 * nn :]
+    return scale_to_power(A, scenario.p_max_w), decode_headings(y[..., 2 * nm + 2 * nn :])
+
+
+def decode_headings(y):
+    """The heading part of an action, y (..., M) in [−1, 1] → a = π y (..., M) rad (methods.md §4)."""
+    return math.pi * y
 
 
 def direct_action_dim(scenario: Scenario) -> int:

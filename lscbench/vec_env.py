@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from lscbench.encoding import Formulation
+from lscbench.encoding import Formulation, decode_headings
 from lscbench.env import BatchEnv
 from lscbench.episodes import Episodes
 from lscbench.model.record import episode_records
@@ -73,7 +73,8 @@ class BatchVecEnv(VecEnv):
             obs, reward, done, info = self.core.step(self.actions)
         else:
             Hc, hs, _ = self.core.current_state()
-            obs, reward, done, info = self.core.step_decoded(self.beamformer(Hc, hs), np.pi * self.actions)
+            obs, reward, done, info = self.core.step_decoded(self.beamformer(Hc, hs),
+                                                               decode_headings(self.actions))
         self.actions = None
         infos = [{key: value[i] for key, value in info.items() if key != "slot_rewards"}
                  for i in range(self.num_envs)]

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from lscbench.encoding import Formulation, state_scale
+from lscbench.encoding import Formulation, decode_headings, state_scale
 from lscbench.env import BatchEnv, LSCEnv, RecordEpisodes, SafetyLayer, with_options
 from lscbench.episodes import make_episodes, straight_flight_channels
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
@@ -213,6 +213,11 @@ HYBRID_SNR_MARGIN_DB = 0.5
 """The margin on Γ_min of a hybrid's λ and share fits, as ``apg-hybrid``'s (``AgentConfig.snr_margin_db``)."""
 
 
+def hybrid_design(scenario: Scenario) -> Scenario:
+    """``scenario`` with Γ_min raised by ``HYBRID_SNR_MARGIN_DB``: what a hybrid's share and λ fits aim at."""
+    return scenario.replace(snr_min=scenario.snr_min + HYBRID_SNR_MARGIN_DB)
+
+
 class SB3Hybrid(SB3Method):
     """A hybrid model-free learner (methods.md §9): an SB3 learner chooses the M headings and every slot's beams
     are optimised. In training the beams are closed-form, ``zf_share_beams`` (regularised zero-forcing with the
@@ -234,7 +239,7 @@ class SB3Hybrid(SB3Method):
         from lscbench.vec_env import BatchVecEnv  # Stable-Baselines3 loads here, with the extra
 
         self.check(scenario)
-        design = scenario.replace(snr_min=scenario.snr_min + HYBRID_SNR_MARGIN_DB)
+        design = hybrid_design(scenario)
         episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
         self.share = fit_sensing_share(*straight_flight_channels(scenario, episodes), design)
         simulated = context.simulated_episodes or context.training_episodes
@@ -258,7 +263,7 @@ class SB3Hybrid(SB3Method):
         for _ in range(scenario.n_slots):
             action, _ = self.model.predict(obs, deterministic=True)
             Hc, hs, _ = env.current_state()
-            obs, _, _, _ = env.step_decoded(beams(Hc, hs), np.pi * np.asarray(action, dtype=float))
+            obs, _, _, _ = env.step_decoded(beams(Hc, hs), decode_headings(np.asarray(action, dtype=float)))
         return env
 
     def fitted_parameters(self) -> dict:
@@ -268,9 +273,8 @@ class SB3Hybrid(SB3Method):
     def start_episode(self, scenario: Scenario, mission: Mission, rng: np.random.Generator) -> "HybridSB3Policy":
         if self.model is None:
             raise RuntimeError(f"{self.name}: start_episode before fit")
-        design = scenario.replace(snr_min=scenario.snr_min + HYBRID_SNR_MARGIN_DB)
         return HybridSB3Policy(SB3Policy(self.model, self.formulation, scenario, mission.uav_end, recurrent=False),
-                               EngineBeams(design, self.lam))
+                               EngineBeams(hybrid_design(scenario), self.lam))
 
 
 class HybridSB3Policy:
@@ -282,7 +286,7 @@ class HybridSB3Policy:
     def decide(self, state: SlotState) -> Decision:
         action = self.headings.act(state)
         W, status = self.beams.beams(state)
-        return Decision(W, np.pi * action, solver_status=status)
+        return Decision(W, decode_headings(action), solver_status=status)
 
 
 def _register(key: str, shaped: bool) -> None:
