@@ -67,11 +67,19 @@ def test_the_core_records_the_episodes_it_played_and_the_steps_it_took(name, mon
 
 
 @pytest.mark.skipif(not SB3, reason="needs the extra rl (stable-baselines3)")
+@pytest.mark.parametrize("most_batches", [None, 26])  # 26 batches of 130: 5 episodes at once
 @pytest.mark.parametrize("name, simulated", [("sb3-ppo", 10), ("sb3-td3", 130)])  # TD3 learns after 1000 slots
-def test_sb3_learners_record_the_episodes_they_played_and_the_steps_they_took(name, simulated, monkeypatch):
+def test_sb3_learners_record_the_episodes_they_played_and_the_steps_they_took(name, simulated, most_batches,
+                                                                             monkeypatch):
+    from lscbench.methods import sb3
+
+    if most_batches is not None:
+        monkeypatch.setattr(sb3, "MAX_BATCHES", most_batches if name == "sb3-td3" else 2)
+    at_once = sb3.parallel_episodes(simulated, 1)
+    assert at_once == (1 if most_batches is None else 5)
     used, resets, _, steps = counted_fit(name, simulated, monkeypatch)
-    # SB3 resets before its first episode and again after each one, the last included.
-    assert used["simulated_episodes"] == simulated == resets - 1
+    # The vectorised env resets its BatchEnv before the first batch and again after each one, the last included.
+    assert used["simulated_episodes"] == simulated == (resets - 1) * at_once
     assert used["gradient_steps"] == steps > 0 and used["train_episodes"] == 4
 
 

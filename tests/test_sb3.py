@@ -1,7 +1,7 @@
 """The Stable-Baselines3 reference learners (methods.md §9): refused without the extra, trained on the profile's
 train episodes in order and for exactly its budget (past the off-policy learners' learning_starts, so that SB3 takes
 gradient steps and the weights move), recorded per episode, deterministic, and fed at evaluation the observation
-the wrapped env gave them in training."""
+the vectorised env gave them in training."""
 
 import importlib
 import importlib.util
@@ -111,14 +111,14 @@ def test_evaluation_sees_the_observation_training_saw(method):
     learner = methods.get(method)
     episodes = make_episodes(s, 1, seed=1, split="train")
     env = learner.make_env(s, episodes, lambda record: None)
-    obs, _ = env.reset()
+    obs = env.reset()
+    core = env.core  # the episode's BatchEnv; the vectorised env starts the next one as this one ends
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (s.n_slots, env.action_space.shape[0])).astype(np.float32)
-    trained_on = [obs]
+    trained_on = [obs[0]]
     for t in range(s.n_slots):
-        obs, *_ = env.step(actions[t])
-        trained_on.append(obs)
-    core = env.unwrapped.core
+        obs, _, _, infos = env.step(actions[t][None])
+        trained_on.append(infos[0].get("terminal_observation", obs[0]))
     model = ReplayModel(actions)
     policy = SB3Policy(model, learner.formulation, s, episodes.uav_end[0], recurrent=False)
     for t in range(s.n_slots):

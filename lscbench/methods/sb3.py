@@ -2,10 +2,11 @@
 
 ``sb3-td3``, ``sb3-sac``, ``sb3-ppo`` and ``sb3-recurrentppo`` learn on the paper's formulation; each has a
 ``-shaped`` twin on the formulation options of the environment (span beams, per-slot sensing charge, time
-feature; ``lscbench.env``'s wrappers). All train through the Gymnasium env on the profile's train episodes, in
-order, for the same number of slots as the core's learners (training episodes × T), record every training
-episode as the harness scores it, and act at evaluation as causal methods: the deterministic action for the
-slot's observation, decoded by the same ``Formulation``.
+feature). All train through ``BatchVecEnv`` on the profile's train episodes, in order, for the same number of
+slots as the core's learners (simulated episodes × T), ``parallel_episodes`` at a time (one at the profile's
+budget, where the vectorised env plays exactly as one Gymnasium env), record every training episode as the
+harness scores it, and act at evaluation as causal methods: the deterministic action for the slot's
+observation, decoded by the same ``Formulation``.
 
 Hyperparameters follow RL Zoo's continuous-control settings where the budget allows (``SETTINGS``); SB3 seeds
 its own generators from the training seed (its API has no generator argument).
@@ -23,12 +24,13 @@ from typing import Any
 import numpy as np
 
 from lscbench.encoding import Formulation, decode_headings, state_scale
-from lscbench.env import BatchEnv, LSCEnv, RecordEpisodes, SafetyLayer, with_options
+from lscbench.env import BatchEnv
 from lscbench.episodes import make_episodes, straight_flight_channels
 from lscbench.methods.base import CausalMethod, Decision, FitContext, Mission, SlotState
 from lscbench.methods.model_based import EngineBeams, fit_lambda, fit_sensing_share, zf_share_beams
 from lscbench.methods.registry import register
 from lscbench.model.channel import channel_vector, uav_channels
+from lscbench.model.reward import RewardConfig
 from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.profiles import Profile
 
@@ -67,6 +69,19 @@ SHAPED = Formulation(time_feature=True, action_space="span")  # with the per-slo
 def largest_divisor(n: int, most: int) -> int:
     """The largest k ≤ max(most, 1) that divides n."""
     return max(k for k in range(1, max(most, 1) + 1) if n % k == 0)
+
+
+MAX_BATCHES = 1500
+"""The most batches of episodes one training run of an SB3 learner plays (60 000 batch steps at T = 40). A larger
+budget plays more episodes at once instead, so that the experience sweep's 300 000 episodes cost the learner's
+updates rather than SB3's per-step overhead; the budgets of the committed runs (up to 30 000 for the hybrids, the
+profile's for the others) are below it."""
+
+
+def parallel_episodes(simulated_episodes: int, least: int) -> int:
+    """Episodes an SB3 learner plays at once at a budget of ``simulated_episodes``: the largest divisor of the
+    budget up to max(``least``, ⌈budget / MAX_BATCHES⌉), so that every batch is full."""
+    return largest_divisor(simulated_episodes, max(least, -(-simulated_episodes // MAX_BATCHES)))
 
 
 def rollout_slots(training_episodes: int, n_slots: int, most: int = 1024) -> int:
@@ -113,17 +128,22 @@ class SB3Method(CausalMethod):
     def training_used(self) -> dict:
         return self.used
 
-    def make_env(self, scenario: Scenario, episodes, on_episode):
-        """The training env: ``LSCEnv`` over ``episodes`` in order, wrapped as the formulation says, recording
-        every finished episode with the harness's record function and the return the learner was paid."""
-        env = with_options(LSCEnv(scenario, episodes=episodes), self.formulation,
-                           "slot" if self.shaped else "episode")
-        return RecordEpisodes(SafetyLayer(env) if self.safety else env, on_episode)
+    def make_env(self, scenario: Scenario, episodes, on_episode, num_envs: int = 1):
+        """The training env: ``BatchVecEnv`` over ``episodes`` in order, ``num_envs`` at a time, reading actions,
+        observing and paying as the formulation says, and reporting every finished episode's record (with the
+        return the learner was paid) to ``on_episode``."""
+        from lscbench.vec_env import BatchVecEnv  # Stable-Baselines3 loads here, with the extra
+
+        reward = RewardConfig(sensing_attribution="slot" if self.shaped else "episode")
+        return BatchVecEnv(scenario, episodes, num_envs, reward=reward, formulation=self.formulation,
+                           safety=self.safety, on_episode=on_episode)
 
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         self.check(scenario)
         episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
-        return self.learn(scenario, context, lambda on_episode: self.make_env(scenario, episodes, on_episode))
+        envs = parallel_episodes(context.simulated_episodes or context.training_episodes, 1)
+        return self.learn(scenario, context, lambda on_episode: self.make_env(scenario, episodes, on_episode, envs),
+                          rollout_envs=envs)
 
     def learn(self, scenario: Scenario, context: FitContext, make_env: Callable[[Callable], Any],
               rollout_envs: int = 1) -> list[dict]:
@@ -142,8 +162,11 @@ class SB3Method(CausalMethod):
         if "n_steps" in kwargs:  # per env: a rollout is rollout_envs times as long
             kwargs["n_steps"] = rollout_slots(simulated // rollout_envs, scenario.n_slots,
                                               kwargs["n_steps"] // rollout_envs)
-            # the largest mini-batch up to the configured one that divides the rollout (no truncated batch)
-            kwargs["batch_size"] = largest_divisor(kwargs["n_steps"] * rollout_envs, kwargs["batch_size"])
+            # The largest mini-batch that divides the rollout (no truncated batch), up to the configured one or, for
+            # a longer rollout than configured, to as many mini-batches per rollout as configured.
+            rollout = kwargs["n_steps"] * rollout_envs
+            most = max(kwargs["batch_size"], rollout * kwargs["batch_size"] // self.learner.kwargs["n_steps"])
+            kwargs["batch_size"] = largest_divisor(rollout, most)
         if self.learner.action_noise is not None:
             from stable_baselines3.common.noise import NormalActionNoise
 
@@ -208,7 +231,8 @@ HYBRID_FORMULATION = Formulation(observe_mission=True)
 """What a hybrid learner sees: the state, each UAV's offset to its destination and the time left, which headings
 need to plan a mission's end."""
 HYBRID_ENVS = 20
-"""Train episodes a hybrid plays at once through ``BatchVecEnv`` (at most; a divisor of its budget)."""
+"""Train episodes a hybrid plays at once through ``BatchVecEnv`` (at most, below ``MAX_BATCHES`` batches; a divisor
+of its budget)."""
 HYBRID_SNR_MARGIN_DB = 0.5
 """The margin on Γ_min of a hybrid's λ and share fits, as ``apg-hybrid``'s (``AgentConfig.snr_margin_db``)."""
 
@@ -243,7 +267,7 @@ class SB3Hybrid(SB3Method):
         episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
         self.share = fit_sensing_share(*straight_flight_channels(scenario, episodes), design)
         simulated = context.simulated_episodes or context.training_episodes
-        envs = largest_divisor(simulated, HYBRID_ENVS)
+        envs = parallel_episodes(simulated, HYBRID_ENVS)
         records = self.learn(scenario, context, lambda on_episode: BatchVecEnv(
             scenario, episodes, envs, formulation=self.formulation, safety=self.safety, on_episode=on_episode,
             beamformer=self.training_beams(scenario)), rollout_envs=envs)
