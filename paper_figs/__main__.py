@@ -13,7 +13,7 @@ from lscbench.cli import OneLineParser, parse_overrides, report_error, scenario_
 from lscbench.files import write_text
 from lscbench.harness.api import run
 from lscbench.harness.results import UNITS, write_csv
-from lscbench.harness.stats import Bootstrap, to_markdown
+from lscbench.harness.stats import HEADLINE, Bootstrap, to_markdown
 from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.profiles import PROFILES, get_profile
 from paper_figs import claims, data, figures, report, tables
@@ -22,11 +22,12 @@ FIELD_LABELS = {"n_uavs": "number of UAVs M", "n_slots": "time slots per flight 
 FIGURE_NAMES = {"n_uavs": ("fig5_sum_rate_vs_n_uavs", "table3_constraints_vs_n_uavs", "Table III"),
                 "n_slots": ("fig6_sum_rate_vs_n_slots", "table4_constraints_vs_n_slots", "Table IV")}
 PAPER_TABLES = {"n_uavs": claims.PAPER_TABLE_III, "n_slots": claims.PAPER_TABLE_IV}
-BEYOND_PAPER = ("sample_efficiency", "performance_profiles", "rate_vs_decision_time", "gap_decomposition")
+BEYOND_PAPER = ("sample_efficiency", "performance_profiles", "rate_vs_decision_time", "gap_decomposition",
+                "experience_sweep")
 """The figures harness §6 adds to the paper's, each with its table."""
 OUTPUTS = ("fig3_learning_curves", "fig4_trajectories", "convergence", "table2_sensing_snr", "summary_base_scenario",
-           *(name for names in FIGURE_NAMES.values() for name in names[:2]), *BEYOND_PAPER, "questions", "compute",
-           "claims")
+           *(name for names in FIGURE_NAMES.values() for name in names[:2]), *BEYOND_PAPER, "experience_saturation",
+           "questions", "compute", "claims")
 SUFFIXES = (".png", ".pdf", ".csv", ".md")
 
 
@@ -81,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
             for suffix in SUFFIXES:
                 (out / stem).with_suffix(suffix).unlink(missing_ok=True)
         written, skipped = build_outputs(results, base, args, out, runs)
+        written += experience_outputs(root, base, data.select(results.episodes, base), out, skipped)
         if args.out is None:  # the published outputs: the report quotes them (a custom --out is not published)
             written += write_report(out.parent, skipped)
     except ConfigError as exc:
@@ -246,6 +248,23 @@ def beyond_paper(results: data.StoredResults, base: Scenario, episodes: pd.DataF
         skipped.append("gap_decomposition: no scenario of the grid holds sca and another method")
     written += write_table(tables.compute_table(grid, results.train_s, data.planned_methods(base)), out / "compute")
     return written
+
+
+def experience_outputs(root: Path, base: Scenario, episodes: pd.DataFrame, out: Path, skipped: list[str]
+                       ) -> list[Path]:
+    """The experience sweep's figure and tables (methods.md §9) from the folders under ``root`` / experience,
+    with the base scenario's ``sca-direct`` and ``sca`` (its ``episodes``) as levels."""
+    sweep = data.load_sweep(root, base)
+    if not len(sweep):
+        skipped.append(f"experience_sweep: no sweep units of the base scenario under {root / data.EXPERIENCE}")
+        return []
+    scored = episodes[episodes["status"] == "ok"]
+    levels = {m: {"feasible": rows[HEADLINE].mean(), "raw": rows["sum_rate"].mean()}
+              for m in (data.DIRECT, data.ORACLE) if len(rows := scored[scored["method"] == m])}
+    experience = tables.experience_table(sweep, {m: level["feasible"] for m, level in levels.items()})
+    written = figures.save(figures.experience_sweep(experience, levels), out / "experience_sweep")
+    written += write_table(experience, out / "experience_sweep")
+    return written + write_table(tables.saturation_table(experience), out / "experience_saturation")
 
 
 def trajectory_figure(slots: pd.DataFrame, base: Scenario, args, out: Path) -> list[Path]:

@@ -30,6 +30,10 @@ HYBRIDS = ("ppo-hybrid", "td3-hybrid")
 SAFE = ("random-safe", "deeplsc-safe", "deeplsc-tuned-safe", "apg-safe", "apg-hybrid-safe", "ppo-hybrid-safe",
         "td3-hybrid-safe")
 """Causal methods played through the safety layer (methods.md §9), run on the base scenario only."""
+SWEEP = ("sb3-ppo-shaped", "sb3-sac-shaped", "deeplsc-tuned", "ppo-hybrid", "td3-hybrid", "apg")
+"""The learners of the experience sweep (methods.md §9), each trained at several budgets of simulated episodes."""
+EXPERIENCE = "experience"
+"""The folder, under a profile's results, of the experience sweep's ``compare --out`` folders (one per budget)."""
 DIRECT = "sca-direct"
 """The causal reference: optimised beams on the direct flights (methods.md §3)."""
 MODEL_BASED = ("zf-direct", DIRECT, "sca")
@@ -209,3 +213,24 @@ def read_results(path: Path | str) -> tuple[StoredResults, dict[str, Scenario]]:
     results = load_results(folders, scenarios)
     present = set(results.episodes["scenario_hash"])
     return results, {h: s for h, s in scenarios.items() if h in present}
+
+
+def load_sweep(root: Path, base: Scenario) -> pd.DataFrame:
+    """The eval episode rows of the experience sweep under ``root`` / ``EXPERIENCE`` (its ``compare --out``
+    folders, any number of them), for the base scenario, each with the ``budget`` of simulated episodes its unit
+    asked for and the unit's ``train_s`` (one run's training seconds). Empty where there is no sweep. Two units of
+    one (method, budget, run) are an error naming both, as in ``load_results``."""
+    rows, owners = [], {}
+    for path in sorted((Path(root) / EXPERIENCE).glob(f"*/{UNITS}/*/unit.json")):
+        record = json.loads(path.read_text())
+        unit = record["unit"]
+        if unit["scenario_hash"] != base.content_hash() or unit.get("simulated_episodes") is None:
+            continue
+        owner = (unit["method"], unit["simulated_episodes"], unit["run"])
+        if owner in owners:
+            raise ConfigError(f"--results: {owners[owner]} and {path.parent} both hold {unit['method']} run "
+                              f"{unit['run']} at {unit['simulated_episodes']} simulated episodes; remove the stale one")
+        owners[owner] = path.parent
+        episodes = read_unit_folder(path.parent, base)[0]["episodes"]
+        rows.append(episodes.assign(budget=int(unit["simulated_episodes"]), train_s=float(record["train_s"])))
+    return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(columns=["method", "budget", "run"])

@@ -185,6 +185,40 @@ def sample_efficiency(table: pd.DataFrame, reference: dict[str, float]) -> plt.F
     return figure
 
 
+def experience_sweep(table: pd.DataFrame, levels: dict[str, dict[str, float]]) -> plt.Figure:
+    """The experience sweep: each learner's mean eval feasible sum-rate (top) and raw sum-rate (bottom), against
+    the budget of simulated episodes (left) and its training wall time per run (right), both on log axes; the
+    band is the range of the per-run feasible means. ``levels``: method (``sca-direct``, ``sca``) → {"feasible":
+    its mean feasible sum-rate, "raw": its mean sum-rate}, drawn as horizontal lines.
+
+    table: ``paper_figs.tables.experience_table`` rows.
+    """
+    figure, axes = plt.subplots(2, 2, figsize=(11.0, 8.0), sharey="row")
+    for method in methods_present(table):
+        rows = table[table["method"] == method].sort_values("budget")
+        kw = style(method)
+        for column, x in enumerate(("budget", "train_s_per_run")):
+            axes[0, column].plot(rows[x], rows["feasible_sum_rate_mean"], markersize=5, linewidth=1.4, **kw)
+            axes[0, column].fill_between(rows[x], rows["feasible_sum_rate_run_min"],
+                                         rows["feasible_sum_rate_run_max"], color=kw["color"], alpha=0.15,
+                                         linewidth=0)
+            axes[1, column].plot(rows[x], rows["raw_sum_rate_mean"], markersize=5, linewidth=1.4, **kw)
+    for method, level in levels.items():
+        kw = style(method)
+        for row, score in enumerate(("feasible", "raw")):
+            for ax in axes[row]:
+                ax.axhline(level[score], color=kw["color"], linestyle=kw["linestyle"], label=f"{kw['label']} (eval mean)")
+    for ax in axes.flat:
+        ax.set_xscale("log")
+        ax.grid(alpha=0.3, which="both")
+    axes[1, 0].set_xlabel("simulated episodes in training (over the 300 quick train episodes)")
+    axes[1, 1].set_xlabel("training wall time per run [s]")
+    axes[0, 0].set_ylabel(f"feasible {RATE_LABEL}\n(eval episodes, mean)")
+    axes[1, 0].set_ylabel(f"raw {RATE_LABEL}\n(eval episodes, mean)")
+    axes[0, 1].legend(fontsize=7, ncol=1, loc="center left", bbox_to_anchor=(1.02, 0.0))
+    return figure
+
+
 def performance_profiles(profile: pd.DataFrame, scenarios: dict[str, int]) -> plt.Figure:
     """Performance profiles: per method, the share of its (scenario, run, episode) normalised scores
     (F − F_random) / (F_sca − F_random) of the feasible sum-rate F at least τ; ``scenarios`` gives each method's

@@ -12,7 +12,7 @@ import pandas as pd
 from lscbench.harness.stats import (
     HEADLINE, MOVING_WINDOW, Bootstrap, normalised_score, probability_of_improvement, summary_table,
 )
-from paper_figs.data import DIRECT, ORACLE, RANDOM, methods_present
+from paper_figs.data import DIRECT, ORACLE, RANDOM, SWEEP, methods_present
 
 CONVERGED_WITHIN = 0.05
 """A run has converged from the first episode after which its moving average stays within this fraction of
@@ -323,6 +323,62 @@ def compute_table(episodes: pd.DataFrame, train_s: dict[tuple[str, str], float],
                   "total_s": np.nan} for m in methods if (n_uavs, n_slots, m) not in seen]
     table = pd.DataFrame(rows, columns=["n_uavs", "n_slots", "method", "runs", "train_s", "eval_s", "total_s"])
     return table.sort_values(["n_slots", "n_uavs", "total_s"], ascending=[True, True, False], kind="stable")
+
+
+SATURATED_AT = 0.9
+"""A learner of the experience sweep has saturated at the least budget that reaches this share of its best."""
+
+
+def experience_table(sweep: pd.DataFrame, levels: dict[str, float]) -> pd.DataFrame:
+    """Per learner and budget of the experience sweep: the runs, what they used (simulated episodes, gradient
+    steps, training seconds per run), the feasible and collision-free shares of their eval episodes, the mean
+    feasible sum-rate with the range of its per-run means, the mean raw sum-rate, and the feasible mean as a
+    share of ``levels`` (method → mean feasible sum-rate on the same eval episodes, e.g. ``sca-direct``) and of
+    ``apg``'s at the same budget.
+
+    sweep: ``paper_figs.data.load_sweep`` rows.
+    """
+    columns = ["method", "budget", "runs", "simulated_episodes", "gradient_steps", "train_s_per_run", "feasible_%",
+               "collision_free_%", "feasible_sum_rate_mean", "feasible_sum_rate_run_min",
+               "feasible_sum_rate_run_max", "raw_sum_rate_mean", *(f"of_{m}" for m in levels), "of_apg"]
+    rows = []
+    scored = sweep[sweep["status"] == "ok"] if len(sweep) else sweep
+    present = methods_present(scored)
+    for method in [m for m in SWEEP if m in present] + [m for m in present if m not in SWEEP]:
+        for budget, group in scored[scored["method"] == method].groupby("budget"):
+            per_run = group.groupby("run")[HEADLINE].mean()
+            mean = group[HEADLINE].mean()
+            rows.append({"method": method, "budget": int(budget), "runs": len(per_run),
+                         "simulated_episodes": group["simulated_episodes"].mean(),
+                         "gradient_steps": group["gradient_steps"].mean(),
+                         "train_s_per_run": group.groupby("run")["train_s"].first().mean(),
+                         "feasible_%": 100.0 * group["feasible"].mean(),
+                         "collision_free_%": 100.0 * (group["n_collisions"] == 0).mean(),
+                         "feasible_sum_rate_mean": mean, "feasible_sum_rate_run_min": per_run.min(),
+                         "feasible_sum_rate_run_max": per_run.max(), "raw_sum_rate_mean": group["sum_rate"].mean(),
+                         **{f"of_{m}": mean / level for m, level in levels.items()}})
+    table = pd.DataFrame(rows, columns=columns)
+    apg = table[table["method"] == "apg"].set_index("budget")["feasible_sum_rate_mean"]
+    table["of_apg"] = table["feasible_sum_rate_mean"] / table["budget"].map(apg)
+    return table
+
+
+def saturation_table(experience: pd.DataFrame) -> pd.DataFrame:
+    """Per learner of ``experience_table``: its budgets, its best mean feasible sum-rate and the budget of it,
+    the least budget reaching ``SATURATED_AT`` of that best (NaN where the best is 0: nothing to saturate), and
+    the same for the raw sum-rate."""
+    rows = []
+    for method, group in experience.groupby("method", sort=False):
+        group = group.sort_values("budget")
+        row = {"method": method, "budgets": ", ".join(str(b) for b in group["budget"]),
+               "top_budget": int(group["budget"].max())}
+        for score, name in (("feasible_sum_rate_mean", "feasible"), ("raw_sum_rate_mean", "raw")):
+            best = group.loc[group[score].idxmax()]
+            reached = group[group[score] >= SATURATED_AT * best[score]]["budget"]
+            row.update({f"best_{name}": best[score], f"best_{name}_budget": int(best["budget"]),
+                        f"{name}_90%_budget": int(reached.min()) if best[score] > 0 else np.nan})
+        rows.append(row)
+    return pd.DataFrame(rows)
 
 
 QUESTIONS = (  # (A, B, what P(A > B) answers), on the base scenario

@@ -12,7 +12,8 @@ import pandas as pd
 import pytest
 from nbclient import NotebookClient
 
-from lscbench.cli import scenario_with_overrides
+from lscbench.cli import parse_overrides, scenario_with_overrides
+from lscbench.harness.api import run
 from lscbench.model.scenario import ConfigError, Scenario
 from paper_figs import __main__ as paper_figs_main
 from paper_figs import claims, data, figures, tables
@@ -29,11 +30,12 @@ SMOKE_METHODS = ("sca", "sca-direct", "random", *data.LEARNERS, "apg")
 SMOKE_PLAN = (data.PlannedRun("default", None, (), SMOKE_METHODS),
               data.PlannedRun("vs-n_uavs", "n_uavs", (3,), SMOKE_METHODS),
               data.PlannedRun("vs-n_slots", "n_slots", (12,), SMOKE_METHODS))
+SWEEP_BUDGETS = (4, 40)
 FIGURES = ["fig3_learning_curves", "fig4_trajectories", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots",
            *paper_figs_main.BEYOND_PAPER]
 TABLES = ["table2_sensing_snr", "table3_constraints_vs_n_uavs", "table4_constraints_vs_n_slots", "convergence",
           "summary_base_scenario", "fig5_sum_rate_vs_n_uavs", "fig6_sum_rate_vs_n_slots", "claims",
-          *paper_figs_main.BEYOND_PAPER]
+          *paper_figs_main.BEYOND_PAPER, "experience_saturation"]
 
 
 def small_scenario() -> Scenario:
@@ -50,6 +52,9 @@ def built(tmp_path_factory):
     """``paper_figs --run`` at smoke on the small scenario: results in ``root``, outputs in ``out``."""
     base = tmp_path_factory.mktemp("paper_figs")
     root, out = base / "results", base / "out"
+    for budget in SWEEP_BUDGETS:  # the experience sweep, shrunk to one learner at two budgets
+        run(methods=["apg"], scenario="default", overrides=parse_overrides(SMALL), profile="smoke",
+            episodes=2, simulated_episodes=budget, out=root / data.EXPERIENCE / f"sim-{budget}", progress=False)
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(data, "PLAN", SMOKE_PLAN)
         code = paper_figs_main.main(figure_args(root, out, "--run", "--episodes", "2", "--jobs", "1"))
@@ -429,3 +434,37 @@ def test_the_pairwise_questions_report_both_means_and_the_probability_of_improve
     # episode 3 apg broke a constraint and scores 0, below sca-direct's 86.
     expected = claims.probability_of_improvement(base, "apg", "sca-direct").probability
     assert row["p_a_beats_b"] == pytest.approx(expected) and row["p_a_beats_b"] == pytest.approx(0.75)
+
+
+def test_the_experience_sweep_scores_every_budget_of_its_units(built, tmp_path):
+    root, out = built
+    table = pd.read_csv(out / "experience_sweep.csv")
+    sweep = data.load_sweep(root, small_scenario())
+    assert sorted(table["budget"]) == list(SWEEP_BUDGETS) and set(table["method"]) == {"apg"}
+    direct = load(root, "default").episodes.query("method == 'sca-direct'")["feasible_sum_rate"].mean()
+    for budget, row in table.set_index("budget").iterrows():
+        rows = sweep[sweep["budget"] == budget]
+        assert row["runs"] == rows["run"].nunique() == 1 and len(rows) == 2  # smoke: 1 run, 2 eval episodes
+        assert row["feasible_sum_rate_mean"] == pytest.approx(rows["feasible_sum_rate"].mean())
+        assert row["raw_sum_rate_mean"] == pytest.approx(rows["sum_rate"].mean())
+        assert row["simulated_episodes"] >= budget  # APG rolls out whole batches
+        assert row["of_sca-direct"] == pytest.approx(row["feasible_sum_rate_mean"] / direct)
+    assert table["train_s_per_run"].gt(0).all()
+    # A unit copied into a second folder of the sweep is an error naming both, not a doubled run.
+    copy = tmp_path / "results"
+    shutil.copytree(root / data.EXPERIENCE, copy / data.EXPERIENCE)
+    shutil.copytree(copy / data.EXPERIENCE / "sim-4", copy / data.EXPERIENCE / "sim-4-again")
+    with pytest.raises(ConfigError, match="sim-4-again.* both hold apg run 0 at 4 simulated episodes|"
+                                          "sim-4/.* both hold apg run 0 at 4 simulated episodes"):
+        data.load_sweep(copy, small_scenario())
+
+
+def test_a_learner_saturates_at_the_least_budget_within_ten_per_cent_of_its_best():
+    experience = pd.DataFrame({"method": ["a"] * 3 + ["b"] * 2, "budget": [300, 3000, 30000, 300, 3000],
+                               "feasible_sum_rate_mean": [10.0, 95.0, 100.0, 0.0, 0.0],
+                               "raw_sum_rate_mean": [50.0, 40.0, 45.0, 5.0, 9.0]})
+    table = tables.saturation_table(experience).set_index("method")
+    assert (table.loc["a", "best_feasible_budget"], table.loc["a", "feasible_90%_budget"]) == (30000, 3000)
+    assert (table.loc["a", "best_raw_budget"], table.loc["a", "raw_90%_budget"]) == (300, 300)
+    assert np.isnan(table.loc["b", "feasible_90%_budget"])  # never feasible: nothing saturates
+    assert table.loc["b", "raw_90%_budget"] == 3000 and table.loc["b", "top_budget"] == 3000
