@@ -67,49 +67,48 @@ def bench_env(scenario: Scenario, repeats: int) -> dict[str, float]:
     return results
 
 
-SB3_VEC_ENVS = 256
-"""Episodes the vectorised env steps as one batch in ``bench env``'s SB3 line."""
+SWEEP_TOP_BUDGET = 300_000
+"""The experience sweep's largest budget of simulated episodes (methods.md §9), at which ``bench env`` times
+``sb3-ppo-shaped``."""
 
 
 def bench_sb3_ppo(scenario: Scenario, rollouts: int = 3) -> list[str]:
-    """Slot-steps per second of SB3 PPO training, env and learner together: through ``BatchVecEnv`` (256
-    episodes, an MLP of 256-256, mini-batches of 1024, 10 and 3 epochs per rollout) and through one ``LSCEnv`` with
-    ``sb3-ppo``'s settings, the path the SB3 learners train on; and the vectorised env alone. ``rollouts`` of
-    each are timed, on the profile ``quick``'s 300 train episodes."""
+    """Slot-steps per second of ``sb3-ppo-shaped``'s training, env and learner together, with its own settings
+    through ``BatchVecEnv``: at the sweep's top budget (many episodes at once) and at the profile ``quick``'s (one
+    at a time, as one Gymnasium env plays); and the vectorised env alone at the top budget's batch. ``rollouts``
+    PPO rollouts of each are timed, on ``quick``'s 300 train episodes."""
     import torch
     from stable_baselines3 import PPO
 
-    from lscbench.methods.sb3 import SETTINGS
-    from lscbench.vec_env import BatchVecEnv
+    from lscbench import methods
+    from lscbench.methods.sb3 import parallel_episodes
 
-    s, T, n = scenario, scenario.n_slots, SB3_VEC_ENVS
+    s, T = scenario, scenario.n_slots
+    learner = methods.get("sb3-ppo-shaped")
     train = make_episodes(s, 300, seed=0, split="train")
     lines = [f"torch {torch.__version__}, {torch.get_num_threads()} threads; {rollouts} PPO rollouts each"]
-
-    def rate(model, steps: int) -> float:
+    for budget in (SWEEP_TOP_BUDGET, len(train)):
+        envs = parallel_episodes(budget, 1)
+        venv = learner.make_env(s, train, lambda record: None, envs)
+        kwargs = learner.algorithm_kwargs(s, budget, envs, venv.action_space.shape[0])
+        model = PPO(learner.learner.policy, venv, seed=0, device="cpu", **kwargs)
+        steps = rollouts * kwargs["n_steps"] * envs
         tic = time.perf_counter()
         model.learn(total_timesteps=steps)
-        return steps / (time.perf_counter() - tic)
-
-    for epochs in (10, 3):
-        model = PPO("MlpPolicy", BatchVecEnv(s, train, n), n_steps=T, batch_size=1024, n_epochs=epochs, seed=0,
-                    device="cpu", policy_kwargs={"net_arch": [256, 256]})
-        label = f"SB3 PPO through BatchVecEnv ({n} episodes, {epochs} epochs)"
-        lines.append(f"{label:<56} {rate(model, rollouts * n * T):>9,.0f} slot-steps/s")
-    one = dict(SETTINGS["ppo"].kwargs)
-    model = PPO("MlpPolicy", LSCEnv(s, episodes=train), seed=0, device="cpu", **one)
-    label = f"SB3 PPO through one LSCEnv (sb3-ppo's settings, {one['n_epochs']} epochs)"
-    lines.append(f"{label:<56} {rate(model, rollouts * one['n_steps']):>9,.0f} slot-steps/s")
-    venv = BatchVecEnv(s, train, n)
-    actions = np.random.default_rng(0).uniform(-1, 1, (T, n, venv.action_space.shape[0]))
+        label = (f"sb3-ppo-shaped at {budget} episodes ({envs} at once, mini-batch {kwargs['batch_size']}, "
+                 f"{kwargs['n_epochs']} epochs)")
+        lines.append(f"{label:<76} {steps / (time.perf_counter() - tic):>9,.0f} slot-steps/s")
+    envs = parallel_episodes(SWEEP_TOP_BUDGET, 1)
+    venv = learner.make_env(s, train, lambda record: None, envs)
+    actions = np.random.default_rng(0).uniform(-1, 1, (T, envs, venv.action_space.shape[0]))
 
     def play() -> None:
         venv.reset()
         for t in range(T):
             venv.step(actions[t])
 
-    label = f"BatchVecEnv alone ({n} episodes, random actions)"
-    lines.append(f"{label:<56} {n * T / _best_time(play, rollouts):>9,.0f} slot-steps/s")
+    label = f"BatchVecEnv alone ({envs} episodes, random actions)"
+    lines.append(f"{label:<76} {envs * T / _best_time(play, rollouts):>9,.0f} slot-steps/s")
     return lines
 
 

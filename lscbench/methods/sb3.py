@@ -145,6 +145,27 @@ class SB3Method(CausalMethod):
         return self.learn(scenario, context, lambda on_episode: self.make_env(scenario, episodes, on_episode, envs),
                           rollout_envs=envs)
 
+    def algorithm_kwargs(self, scenario: Scenario, simulated_episodes: int, rollout_envs: int,
+                         action_dim: int) -> dict[str, Any]:
+        """SB3's keyword arguments for this learner at a budget of ``simulated_episodes`` played ``rollout_envs`` at
+        a time, with actions of ``action_dim``: the configured ones, PPO's rollout and mini-batch fitted to the
+        budget, and TD3's exploration noise."""
+        kwargs = copy.deepcopy(self.learner.kwargs)  # SB3 writes into policy_kwargs (SAC adds use_sde)
+        if "n_steps" in kwargs:  # per env: a rollout is rollout_envs times as long
+            kwargs["n_steps"] = rollout_slots(simulated_episodes // rollout_envs, scenario.n_slots,
+                                              kwargs["n_steps"] // rollout_envs)
+            # The largest mini-batch that divides the rollout (no truncated batch), up to the configured one or, for
+            # a longer rollout than configured, to as many mini-batches per rollout as configured.
+            rollout = kwargs["n_steps"] * rollout_envs
+            most = max(kwargs["batch_size"], rollout * kwargs["batch_size"] // self.learner.kwargs["n_steps"])
+            kwargs["batch_size"] = largest_divisor(rollout, most)
+        if self.learner.action_noise is not None:
+            from stable_baselines3.common.noise import NormalActionNoise
+
+            kwargs["action_noise"] = NormalActionNoise(np.zeros(action_dim), np.full(action_dim,
+                                                                                     self.learner.action_noise))
+        return kwargs
+
     def learn(self, scenario: Scenario, context: FitContext, make_env: Callable[[Callable], Any],
               rollout_envs: int = 1) -> list[dict]:
         """Train ``self.model`` for the budget on the env ``make_env(on_episode)`` (which plays the train episodes in
@@ -158,20 +179,7 @@ class SB3Method(CausalMethod):
 
         env = make_env(on_episode)
         simulated = context.simulated_episodes or context.training_episodes
-        kwargs = copy.deepcopy(self.learner.kwargs)  # SB3 writes into policy_kwargs (SAC adds use_sde)
-        if "n_steps" in kwargs:  # per env: a rollout is rollout_envs times as long
-            kwargs["n_steps"] = rollout_slots(simulated // rollout_envs, scenario.n_slots,
-                                              kwargs["n_steps"] // rollout_envs)
-            # The largest mini-batch that divides the rollout (no truncated batch), up to the configured one or, for
-            # a longer rollout than configured, to as many mini-batches per rollout as configured.
-            rollout = kwargs["n_steps"] * rollout_envs
-            most = max(kwargs["batch_size"], rollout * kwargs["batch_size"] // self.learner.kwargs["n_steps"])
-            kwargs["batch_size"] = largest_divisor(rollout, most)
-        if self.learner.action_noise is not None:
-            from stable_baselines3.common.noise import NormalActionNoise
-
-            dim = env.action_space.shape[0]
-            kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), np.full(dim, self.learner.action_noise))
+        kwargs = self.algorithm_kwargs(scenario, simulated, rollout_envs, env.action_space.shape[0])
         self.model = algorithm(self.learner.policy, env, seed=context.training_seed, device=context.device, verbose=0,
                                **kwargs)
         from stable_baselines3.common.logger import Logger
