@@ -261,7 +261,7 @@ def experience_outputs(root: Path, base: Scenario, episodes: pd.DataFrame, out: 
     scored = episodes[episodes["status"] == "ok"]
     levels = {m: {"feasible": rows[HEADLINE].mean(), "raw": rows["sum_rate"].mean()}
               for m in (data.DIRECT, data.ORACLE) if len(rows := scored[scored["method"] == m])}
-    experience = tables.experience_table(sweep, {m: level["feasible"] for m, level in levels.items()})
+    experience = tables.experience_table(sweep, levels)
     written = figures.save(figures.experience_sweep(experience, levels), out / "experience_sweep")
     written += write_table(experience, out / "experience_sweep")
     return written + write_table(tables.saturation_table(experience), out / "experience_saturation")

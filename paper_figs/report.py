@@ -99,6 +99,14 @@ def verdicts(tables: Tables, profile: str, verdict: str) -> int:
     return int((tables[f"{profile}/claims"]["verdict"] == verdict).sum())
 
 
+def sweep_best(tables: Tables, learners: tuple[str, ...], ratio: str) -> float:
+    """The best mean feasible sum-rate of ``learners`` at any budget of the experience sweep (``ratio``
+    "_of_sca_direct": as a share of ``sca-direct``'s)."""
+    frame = tables["quick/experience_sweep"]
+    column = "of_sca-direct" if ratio else "feasible_sum_rate_mean"
+    return float(frame.loc[frame["method"].isin(learners), column].max())
+
+
 QUANTITIES: dict[str, Callable[[Tables], float]] = {
     **{f"{profile}_{key}": (lambda t, p=profile, v=verdict: verdicts(t, p, v))
        for profile in ("quick", "paper")
@@ -107,6 +115,10 @@ QUANTITIES: dict[str, Callable[[Tables], float]] = {
     **{f"{profile}_claims": (lambda t, p=profile: len(t[f"{p}/claims"])) for profile in ("quick", "paper")},
     "quick_grid_beaten": lambda t: int((t["quick/gap_decomposition"]["beats_oracle"]).sum()),
     "quick_grid_paired": lambda t: int((t["quick/gap_decomposition"]["paired"]).sum()),
+    **{f"sweep_{group}_best{ratio}": (lambda t, g=members, r=ratio: sweep_best(t, g, r))
+       for group, members in (("model_free", ("deeplsc-tuned", "sb3-ppo-shaped", "sb3-sac-shaped")),
+                              ("hybrid", ("ppo-hybrid", "td3-hybrid")))
+       for ratio in ("", "_of_sca_direct")},
 }
 """Named quantities the template may quote, each computed from table cells."""
 
@@ -172,6 +184,15 @@ def gap_rows(tables: Tables) -> str:
     return markdown_table(frame[frame["paired"] > 0], GAP_COLUMNS)
 
 
+EXPERIENCE_COLUMNS = {
+    "learner": ("method", ""), "simulated episodes": ("budget", "d"), "runs": ("runs", "d"),
+    "gradient steps": ("gradient_steps", ".3g"), "training per run [s]": ("train_s_per_run", ".3g"),
+    "feasible %": ("feasible_%", ".1f"), "collision-free %": ("collision_free_%", ".1f"),
+    "mean feasible sum-rate": ("feasible_sum_rate_mean", ".1f"), "of `sca-direct` %": ("of_sca-direct", "pct.1"),
+    "of `apg` at that budget %": ("of_apg", "pct.0"), "raw mean sum-rate": ("raw_sum_rate_mean", ".1f"),
+}
+
+
 def claims_rows(tables: Tables, profile: str) -> str:
     """Every claim of ``profile`` with the paper's number beside ours and the verdict."""
     frame = tables[f"{profile}/claims"]
@@ -185,6 +206,7 @@ TABLES: dict[str, Callable[[Tables], str]] = {
     "vs_n_uavs": lambda t: grid_table(t, "fig5_sum_rate_vs_n_uavs", "n_uavs"),
     "vs_n_slots": lambda t: grid_table(t, "fig6_sum_rate_vs_n_slots", "n_slots"),
     "gaps": gap_rows,
+    "experience": lambda t: markdown_table(t["quick/experience_sweep"], EXPERIENCE_COLUMNS),
     "quick_claims": lambda t: claims_rows(t, "quick"),
     "paper_claims": lambda t: claims_rows(t, "paper"),
 }

@@ -329,18 +329,19 @@ SATURATED_AT = 0.9
 """A learner of the experience sweep has saturated at the least budget that reaches this share of its best."""
 
 
-def experience_table(sweep: pd.DataFrame, levels: dict[str, float]) -> pd.DataFrame:
+def experience_table(sweep: pd.DataFrame, levels: dict[str, dict[str, float]]) -> pd.DataFrame:
     """Per learner and budget of the experience sweep: the runs, what they used (simulated episodes, gradient
     steps, training seconds per run), the feasible and collision-free shares of their eval episodes, the mean
-    feasible sum-rate with the range of its per-run means, the mean raw sum-rate, and the feasible mean as a
-    share of ``levels`` (method → mean feasible sum-rate on the same eval episodes, e.g. ``sca-direct``) and of
-    ``apg``'s at the same budget.
+    feasible sum-rate with the range of its per-run means, the mean raw sum-rate, the feasible and raw means as
+    shares of ``levels`` (method, e.g. ``sca-direct`` → {"feasible": its mean feasible sum-rate, "raw": its mean
+    sum-rate} on the same eval episodes), and the feasible mean as a share of ``apg``'s at the same budget.
 
     sweep: ``paper_figs.data.load_sweep`` rows.
     """
     columns = ["method", "budget", "runs", "simulated_episodes", "gradient_steps", "train_s_per_run", "feasible_%",
                "collision_free_%", "feasible_sum_rate_mean", "feasible_sum_rate_run_min",
-               "feasible_sum_rate_run_max", "raw_sum_rate_mean", *(f"of_{m}" for m in levels), "of_apg"]
+               "feasible_sum_rate_run_max", "raw_sum_rate_mean", *(f"of_{m}" for m in levels), *(f"raw_of_{m}" for m in levels),
+               "of_apg"]
     rows = []
     scored = sweep[sweep["status"] == "ok"] if len(sweep) else sweep
     present = methods_present(scored)
@@ -356,7 +357,8 @@ def experience_table(sweep: pd.DataFrame, levels: dict[str, float]) -> pd.DataFr
                          "collision_free_%": 100.0 * (group["n_collisions"] == 0).mean(),
                          "feasible_sum_rate_mean": mean, "feasible_sum_rate_run_min": per_run.min(),
                          "feasible_sum_rate_run_max": per_run.max(), "raw_sum_rate_mean": group["sum_rate"].mean(),
-                         **{f"of_{m}": mean / level for m, level in levels.items()}})
+                         **{f"of_{m}": mean / level["feasible"] for m, level in levels.items()},
+                         **{f"raw_of_{m}": group["sum_rate"].mean() / level["raw"] for m, level in levels.items()}})
     table = pd.DataFrame(rows, columns=columns)
     apg = table[table["method"] == "apg"].set_index("budget")["feasible_sum_rate_mean"]
     table["of_apg"] = table["feasible_sum_rate_mean"] / table["budget"].map(apg)

@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "paper_figs" / "out"
 COMMITTED = ROOT / "paper_figs" / "REPORT.md"
 NUMBER = re.compile(r"(?<![\w.])[-+]?\d+(?:\.\d+)?(?![\w.]*\d)")
-TYPED = {"0", "1", "2", "3", "4", "5", "6", "10", "16", "20", "40", "50", "60", "70", "95", "100", "300", "5000"}
+TYPED = {"0", "1", "2", "3", "4", "5", "6", "10", "16", "20", "40", "50", "60", "70", "95", "100", "300", "3000", "5000", "30000",
+         "300000"}
 """The numbers the template may type itself: grid parameters (N, M, T, D_min), run counts, budgets and the
 intervals' confidence level (harness §6).
 Section numbers and spec sections are matched with their '§'."""
