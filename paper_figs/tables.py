@@ -342,6 +342,9 @@ def experience_table(sweep: pd.DataFrame, levels: dict[str, dict[str, float]]) -
                "collision_free_%", "feasible_sum_rate_mean", "feasible_sum_rate_run_min",
                "feasible_sum_rate_run_max", "raw_sum_rate_mean", *(f"of_{m}" for m in levels), *(f"raw_of_{m}" for m in levels),
                "of_apg"]
+    # methods.md §9 plots the sweep's val feasible sum-rate, but only the core's learners score val checkpoints
+    # (not the SB3 learners nor the hybrids); every learner is scored here on the eval split, on which no budget
+    # was chosen, as every published score is.
     rows = []
     scored = sweep[sweep["status"] == "ok"] if len(sweep) else sweep
     present = methods_present(scored)
