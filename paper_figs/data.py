@@ -231,6 +231,6 @@ def load_sweep(root: Path, base: Scenario) -> pd.DataFrame:
             raise ConfigError(f"--results: {owners[owner]} and {path.parent} both hold {unit['method']} run "
                               f"{unit['run']} at {unit['simulated_episodes']} simulated episodes; remove the stale one")
         owners[owner] = path.parent
-        episodes = read_unit_folder(path.parent, base)[0]["episodes"]
+        episodes = pd.read_parquet(path.parent / "episodes.parquet")  # the sweep scores eval rows only
         rows.append(episodes.assign(budget=int(unit["simulated_episodes"]), train_s=float(record["train_s"])))
     return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(columns=["method", "budget", "run"])
