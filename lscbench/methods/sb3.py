@@ -141,7 +141,7 @@ class SB3Method(CausalMethod):
     def fit(self, scenario: Scenario, context: FitContext) -> list[dict]:
         self.check(scenario)
         episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
-        envs = parallel_episodes(context.simulated_episodes or context.training_episodes, 1)
+        envs = parallel_episodes(self.training_records(context.training_episodes, context.simulated_episodes), 1)
         return self.learn(scenario, context, lambda on_episode: self.make_env(scenario, episodes, on_episode, envs),
                           rollout_envs=envs)
 
@@ -178,7 +178,7 @@ class SB3Method(CausalMethod):
             context.on_training_episode(records[-1])
 
         env = make_env(on_episode)
-        simulated = context.simulated_episodes or context.training_episodes
+        simulated = self.training_records(context.training_episodes, context.simulated_episodes)
         kwargs = self.algorithm_kwargs(scenario, simulated, rollout_envs, env.action_space.shape[0])
         self.model = algorithm(self.learner.policy, env, seed=context.training_seed, device=context.device, verbose=0,
                                **kwargs)
@@ -274,7 +274,7 @@ class SB3Hybrid(SB3Method):
         design = hybrid_design(scenario)
         episodes = make_episodes(scenario, context.training_episodes, seed=context.training_seed, split="train")
         self.share = fit_sensing_share(*straight_flight_channels(scenario, episodes), design)
-        simulated = context.simulated_episodes or context.training_episodes
+        simulated = self.training_records(context.training_episodes, context.simulated_episodes)
         envs = parallel_episodes(simulated, HYBRID_ENVS)
         records = self.learn(scenario, context, lambda on_episode: BatchVecEnv(
             scenario, episodes, envs, formulation=self.formulation, safety=self.safety, on_episode=on_episode,
