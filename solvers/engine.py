@@ -16,8 +16,9 @@ alone, and an iteration never revives a beam that is zero (its MMSE receiver and
 switches off one that is not, so which UAVs are served is chosen by the starts. All starts run a few cycles, and
 only the best few per slot go on to convergence. A per-slot SNR
 target Γ_b is kept inside every step: the linearised sensing energy, a lower bound of the energy, must reach the
-target, with its multiplier found per step by regula falsi, so every iterate is feasible and the objective still
-never decreases. Those runs start from the starts above and from the unconstrained answers at extra weights on the
+target, with the two multipliers (power and floor) found per step by a safeguarded Newton search on the power's
+alone (the floor's is then in closed form), warm-started from the previous step's, so every iterate is feasible
+and the objective still never decreases. Those runs start from the starts above and from the unconstrained answers at extra weights on the
 SNR, each moved onto the target by shifting just enough power to the matched sensing beam.
 
 One sensing column suffices: for fixed communication beams the objective is convex in the sensing covariance,
@@ -206,8 +207,8 @@ def _secular_mu(d: np.ndarray, c2: np.ndarray, warm: np.ndarray | None = None, n
 def _wmmse_step(slots: _Slots, V: np.ndarray, weight: np.ndarray, warm: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray | None]:
     """One minorise–maximise step from V (..., N, M+1) at per-problem weights (...) (bits per unit energy).
-    Returns the new V and the step's power multiplier μ (...) (None under an energy floor), which warm-starts
-    the next step's (``warm``)."""
+    Returns the new V and the step's multipliers, which warm-start the next step's (``warm``): μ (...) of the
+    budget, or (..., 2) μ and ν of the budget and the energy floor under a floor."""
     m = slots.a.shape[-2]
     a = slots.a
     G = a @ V  # (..., M, K): a_m^T v_k
@@ -230,7 +231,7 @@ def _wmmse_step(slots: _Slots, V: np.ndarray, weight: np.ndarray, warm: np.ndarr
     if slots.goal is None:
         X, mu = _power_limited(d, C, warm)
     else:
-        X, mu = _energy_floored(d, C, (QH @ slots.e[..., None])[..., 0], proj, slots.goal), None
+        X, mu = _energy_floored(d, C, (QH @ slots.e[..., None])[..., 0], proj, slots.goal, warm)
     return _unit_power(Q @ X), mu
 
 
@@ -241,61 +242,104 @@ def _power_limited(d: np.ndarray, C: np.ndarray, warm: np.ndarray | None = None
     return C / (d + mu[..., None])[..., None], mu
 
 
-def _energy_floored(d, C, q_e, proj, goal, grow_steps: int = 40, bisect_steps: int = 12) -> np.ndarray:
-    """The surrogate's maximiser under the budget and the energy floor, in the eigenbasis of A.
+def _energy_floored(d, C, q_e, proj, goal, warm: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The surrogate's maximiser under the budget and the energy floor, in the eigenbasis of A, and its two
+    multipliers (..., 2): μ of the budget and ν of the floor, whose μ warm-starts the next step's (``warm``).
 
     The energy's linearisation at the current point, L(V) = 2 Re Σ_k conj(e^H v0_k) e^H v_k − E0, is a lower
     bound of the energy, so L ≥ goal keeps every step feasible. Its multiplier ν ≥ 0 adds ν·g_k,
     g_k = e (e^H v0_k), to the linear term, i.e. ν q_e proj^T to C in the eigenbasis. Then, per eigenvalue i,
     power = Σ_i (c2_i + 2ν r_i + ν² g_i)/(d_i + μ)² and L = 2 Σ_i (r_i + ν g_i)/(d_i + μ) − E0, with
-    c2_i = Σ_k |C_ik|², r_i = Re(conj(q_e,i) Σ_k conj(proj_k) C_ik) and g_i = |q_e,i|² E0, so the search
-    works on those scalars alone. L grows with ν, so the least ν that meets the floor is bracketed by growing
-    steps and found by regula falsi. d (..., N); C (..., N, K); q_e = Q^H e (..., N); proj = e^H v0_k (..., K);
-    goal (...).
+    c2_i = Σ_k |C_ik|², r_i = Re(conj(q_e,i) Σ_k conj(proj_k) C_ik) and g_i = |q_e,i|² E0, so the multipliers
+    are found on those scalars alone. L grows with ν, so the floor is slack where the budget's μ alone (ν = 0)
+    meets it; elsewhere ``_floor_multipliers`` finds them. d (..., N); C (..., N, K); q_e = Q^H e (..., N);
+    proj = e^H v0_k (..., K); goal (...).
     """
     energy0 = np.sum(proj.real**2 + proj.imag**2, axis=-1)
     c2 = np.sum(C.real**2 + C.imag**2, axis=-1)
     r = np.real(np.conj(q_e) * np.sum(np.conj(proj)[..., None, :] * C, axis=-1))
     g = (q_e.real**2 + q_e.imag**2) * energy0[..., None]
+    mu = _secular_mu(d, c2, None if warm is None else warm[..., 0])
+    nu = np.zeros(goal.shape)
+    # L ≤ 2√E0 − E0 for unit power: from a point too far below the floor (an extrapolation) it cannot be met, and
+    # the caller rejects the step as infeasible.
+    binding = ((2 * np.sum(r * _inverse(d, mu), axis=-1) - energy0 < goal)
+               & (2 * np.sqrt(energy0) - energy0 >= goal * (1 + FLOOR_MARGIN)))
+    if np.any(binding):
+        rows = np.flatnonzero(binding)
+        start = mu[rows] if warm is None else warm[rows, 0]
+        mu[rows], nu[rows] = _floor_multipliers(d[rows], c2[rows], r[rows], g[rows], energy0[rows], goal[rows],
+                                                start)
+    C = C + nu[..., None, None] * q_e[..., :, None] * proj[..., None, :]
+    return C * _inverse(d, mu)[..., None], np.stack([mu, nu], axis=-1)
 
-    def at(nu):
+
+def _inverse(d: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """1/(d_i + μ) (..., N), and 0 where d_i + μ = 0: the budget's μ is 0 only where it is slack, and then every
+    zero eigenvalue has no linear term (``_secular_mu``), so its coordinate of the maximiser is 0."""
+    shifted = d + mu[..., None]
+    return np.divide(1.0, shifted, out=np.zeros_like(shifted), where=shifted > 0)
+
+
+# The floor's multipliers aim at L = goal + FLOOR_MARGIN·(goal + E0), so that the budget's tolerance (|φ| ≤
+# FLOOR_POWER_TOL, which the step's scaling to unit power turns into a change of L of at most about
+# FLOOR_POWER_TOL·(goal + E0)) cannot sink L below the floor.
+FLOOR_MARGIN = 1e-9
+FLOOR_POWER_TOL = 1e-12
+FLOOR_STEPS = 60
+
+
+def _floor_multipliers(d, c2, r, g, energy0, goal, start):
+    """The multipliers (μ, ν) (P,) of a binding floor that can be met (the scalars of ``_energy_floored``, rows
+    P), by a safeguarded Newton search on μ alone, from ``start`` (P,).
+
+    Where the floor binds, L = goal, which is affine in ν: ν(μ) = ((goal + E0)/2 − Σ r_i/s_i) / Σ g_i/s_i,
+    s_i = d_i + μ. Along that line the power falls as μ grows (the maximiser of a concave quadratic minus μ‖X‖²
+    on an affine set), so φ(μ) = power^(−1/2) − 1 has one root, which Newton's method finds inside a bracket that
+    it keeps, bisecting where a step leaves it. μ = 0 where the power is at most 1 there (every d_i > 0)."""
+    aim = goal + FLOOR_MARGIN * (goal + energy0)
+    half_sum = (aim + energy0) / 2
+
+    def at(mu):
+        inverse = 1.0 / (d + mu[..., None])
+        inverse2 = inverse * inverse
+        sum_r, sum_g = np.sum(r * inverse, axis=-1), np.sum(g * inverse, axis=-1)
+        nu = (half_sum - sum_r) / sum_g
+        dnu = (np.sum(r * inverse2, axis=-1) * sum_g + (half_sum - sum_r) * np.sum(g * inverse2, axis=-1)) / sum_g**2
         n = nu[..., None]
-        mu = _secular_mu(d, np.maximum(c2 + 2 * n * r + n**2 * g, 0.0))
-        return mu, 2 * np.sum((r + n * g) / (d + mu[..., None]), axis=-1) - energy0
+        weight = np.maximum(c2 + 2 * n * r + n * n * g, 0.0)
+        power = np.sum(weight * inverse2, axis=-1)
+        dpower = np.sum(-2 * weight * inverse2 * inverse + 2 * (r + n * g) * dnu[..., None] * inverse2, axis=-1)
+        return nu, power ** -0.5 - 1.0, -0.5 * power ** -1.5 * dpower
 
     zero = np.zeros(goal.shape)
-    lin0 = at(zero)[1]
-    nu = zero
-    if not np.all(lin0 >= goal):
-        high = np.sqrt(np.sum(c2, axis=-1) / np.maximum(np.sum(g, axis=-1), 1e-300))
-        low, f_low = zero, lin0 - goal
-        # L ≤ 2√E0 − E0 for unit power: from a point too far below the floor (an extrapolation) it cannot be
-        # met, and the caller rejects the step as infeasible.
-        reachable = 2 * np.sqrt(energy0) - energy0 >= goal
-        for _ in range(grow_steps):
-            f_high = at(high)[1] - goal
-            short = (f_high < 0) & reachable
-            if not np.any(short):
+    low, high = zero, np.full(goal.shape, np.inf)
+    free = np.all(d > 0, axis=-1)
+    if np.any(free):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            free &= at(zero)[1] >= 0
+    mu = np.where(free, 0.0, np.maximum(start, 1e-12 * (np.max(d, axis=-1) + 1e-300)))
+    nu = np.zeros(goal.shape)
+    searching = ~free
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for _ in range(FLOOR_STEPS):
+            nu_mu, phi, dphi = at(mu)
+            nu = np.where(searching, nu_mu, nu)
+            searching &= np.abs(phi) > FLOOR_POWER_TOL
+            if not np.any(searching):
                 break
-            low, f_low = np.where(short, high, low), np.where(short, f_high, f_low)
-            high = np.where(short, 4 * high, high)
-        # The Illinois variant of regula falsi on f(ν) = L(ν) − goal, keeping the feasible end ``high``.
-        side = np.zeros(goal.shape, dtype=int)
-        for _ in range(bisect_steps):
-            mid = np.clip((low * f_high - high * f_low) / np.where(f_high > f_low, f_high - f_low, 1.0), low, high)
-            f = at(mid)[1] - goal
-            meets = f >= 0
-            f_low = np.where(meets & (side == 1), 0.5 * f_low, f_low)
-            f_high = np.where(~meets & (side == -1), 0.5 * f_high, f_high)
-            high, f_high = np.where(meets, mid, high), np.where(meets, f, f_high)
-            low, f_low = np.where(meets, low, mid), np.where(meets, f_low, f)
-            side = np.where(meets, 1, -1)
-            if np.all(f_high <= 1e-7 * np.maximum(goal, 1e-300)):
-                break
-        nu = np.where(lin0 >= goal, 0.0, high)
-    mu = at(nu)[0]
-    C = C + nu[..., None, None] * q_e[..., :, None] * proj[..., None, :]
-    return C / (d + mu[..., None])[..., None]
+            low, high = np.where(searching & (phi < 0), mu, low), np.where(searching & (phi > 0), mu, high)
+            step = mu - phi / dphi
+            inside = np.isfinite(step) & (step > low) & (step < high)
+            fallback = np.where(np.isfinite(high), 0.5 * (low + high), 4 * np.maximum(mu, low))
+            mu = np.where(searching, np.where(inside, step, fallback), mu)
+    # A search that has not converged keeps the feasible end of its bracket (power ≤ 1, so the step's scaling
+    # raises L), where it has one.
+    done_high = searching & np.isfinite(high)
+    if np.any(done_high):
+        nu = np.where(done_high, at(np.where(done_high, high, mu))[0], nu)
+        mu = np.where(done_high, high, mu)
+    return mu, nu
 
 
 def _squarem(slots: _Slots, V: np.ndarray, weight: np.ndarray, max_cycles: int, tol: float):
@@ -307,7 +351,7 @@ def _squarem(slots: _Slots, V: np.ndarray, weight: np.ndarray, max_cycles: int, 
     value = _feasible_objective(slots, V, weight)
     converged = np.zeros(value.shape, dtype=bool)
     active = np.arange(len(value))
-    mu = None  # each problem's last power multiplier, once it has one
+    mu = None  # each problem's last multipliers, once it has them
     steps = 0
     for _ in range(max_cycles):
         if not len(active):
@@ -320,9 +364,8 @@ def _squarem(slots: _Slots, V: np.ndarray, weight: np.ndarray, max_cycles: int, 
         norm_v = np.sqrt(np.sum(v.real**2 + v.imag**2, axis=(-2, -1)))
         alpha = np.minimum(-norm_r / np.where(norm_v > 0, norm_v, 1.0), -1.0)[:, None, None]
         V3, mu3 = _wmmse_step(sub, _unit_power(V0 - 2 * alpha * r + alpha**2 * v), w, mu2)
-        if mu3 is not None:
-            mu = np.zeros(len(value)) if mu is None else mu
-            mu[active] = mu3
+        mu = np.zeros((len(value),) + mu3.shape[1:]) if mu is None else mu
+        mu[active] = mu3
         steps += 3
         f2, f3 = _feasible_objective(sub, V2, w), _feasible_objective(sub, V3, w)
         candidate = np.where((f3 >= f2)[:, None, None], V3, V2)

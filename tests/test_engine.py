@@ -128,3 +128,47 @@ def test_the_engine_never_serves_worse_than_the_best_single_uav_alone(moved_m):
     Hc, hs, _ = engine_sample(s, 60, moved_m=moved_m)
     single = single_uav_capacities(Hc, s).max(axis=-1)
     assert np.all(solve_slots(Hc, hs, s, lam=0.0).rate >= single * (1 - 1e-9))
+
+
+def test_the_floored_step_is_the_surrogates_maximiser_under_both_constraints():
+    """The engine's step under an SNR target (its two multipliers by Newton's method) against CVXPY on the same
+    convex problem: maximise 2 Re tr(C^H X) − tr(X^H D X) subject to ‖X‖_F² ≤ 1 and the linearised energy
+    2 Re Σ_k conj(p_k) q^H x_k − E0 ≥ goal, on random problems with a rank-deficient D, as A is when M < N."""
+    import cvxpy as cp
+
+    from solvers.engine import _energy_floored
+
+    rng = np.random.default_rng(3)
+    n, k, batch = 6, 5, 12
+    d = np.sort(rng.uniform(0.1, 50.0, (batch, n)), axis=-1)
+    d[:, :2] = 0.0
+    C = 3.0 * (rng.standard_normal((batch, n, k)) + 1j * rng.standard_normal((batch, n, k)))
+    C[:, :2] = 0.0  # the null space of A carries no linear term at λ = 0
+    q = rng.standard_normal((batch, n)) + 1j * rng.standard_normal((batch, n))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    proj = rng.standard_normal((batch, k)) + 1j * rng.standard_normal((batch, k))
+    proj *= rng.uniform(0.3, 0.9, (batch, 1)) / np.linalg.norm(proj, axis=-1, keepdims=True)
+    C[:3] = 10.0 * q[:3, :, None] * proj[:3, None, :]  # a linear term towards the floor: the floor is slack there
+    energy0 = np.sum(np.abs(proj) ** 2, axis=-1)
+    goal = rng.uniform(0.01, 0.95, batch) * (2 * np.sqrt(energy0) - energy0)  # reachable: L ≤ 2√E0 − E0
+
+    def linearised(X):
+        return 2 * np.real(np.sum(np.conj(proj)[:, None, :] * np.conj(q)[:, :, None] * X, axis=(-2, -1))) - energy0
+
+    def surrogate(X):
+        return (2 * np.real(np.sum(np.conj(C) * X, axis=(-2, -1)))
+                - np.sum(d[:, :, None] * np.abs(X) ** 2, axis=(-2, -1)))
+
+    X, multipliers = _energy_floored(d, C, q, proj, goal)
+    X_warm, _ = _energy_floored(d, C, q, proj, goal, warm=multipliers * rng.uniform(0.5, 2.0, multipliers.shape))
+    for ours in (X, X_warm):
+        assert np.all(np.sum(np.abs(ours) ** 2, axis=(-2, -1)) <= 1 + 1e-9)
+        assert np.all(linearised(ours) >= goal * (1 - 1e-9))
+    for b in range(batch):
+        V = cp.Variable((n, k), complex=True)
+        value = 2 * cp.real(cp.sum(cp.multiply(np.conj(C[b]), V))) - cp.sum(cp.multiply(d[b][:, None], cp.abs(V) ** 2))
+        energy = 2 * cp.real(cp.sum(cp.multiply(np.outer(np.conj(q[b]), np.conj(proj[b])), V))) - energy0[b]
+        cp.Problem(cp.Maximize(value), [cp.sum(cp.abs(V) ** 2) <= 1, energy >= goal[b]]).solve(solver=cp.CLARABEL)
+        reference = float(value.value)
+        for ours in (X, X_warm):
+            assert surrogate(ours)[b] >= reference - 1e-6 * abs(reference)
