@@ -112,8 +112,37 @@ def bench_sb3_ppo(scenario: Scenario, rollouts: int = 3) -> list[str]:
     return lines
 
 
+SCORED_EPISODES = 16
+
+
+def scoring_line(scenario: Scenario) -> str:
+    """The median seconds of the harness's scoring of one eval episode (its record and the per-slot DPC bound),
+    over ``SCORED_EPISODES`` eval episodes flown straight under RZF beams, after one unscored call that loads the
+    solvers."""
+    from lscbench.harness.evaluate import score_trajectory
+    from lscbench.model.channel import uav_channels
+    from lscbench.model.mobility import straight_flight_path
+    from solvers.beams import rzf_beams
+
+    s = scenario
+    episodes = make_episodes(s, SCORED_EPISODES, seed=0, split="eval")
+    paths = straight_flight_path(episodes.uav_start, episodes.uav_end, s.n_slots, s.uav_speed)
+    sensing = np.zeros((s.n_slots, s.n_antennas, s.n_antennas))
+    seconds = []
+    for i in range(-1, SCORED_EPISODES):
+        row = max(i, 0)
+        W = np.concatenate([rzf_beams(uav_channels(paths[row, :-1], s), s.noise_uav_w, s.p_max_w), sensing], axis=-1)
+        tic = time.perf_counter()
+        score_trajectory(s, episodes, row, paths[row], W)
+        if i >= 0:
+            seconds.append(time.perf_counter() - tic)
+    return (f"scoring one eval episode, DPC bound included (median of {SCORED_EPISODES}): "
+            f"{1e3 * np.median(seconds):.1f} ms   (target <= 100 ms)")
+
+
 def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str]:
-    """Median times of one SCA iteration (CVXPY and Clarabel apart), one slot, and one ``sca`` episode."""
+    """The time of the harness's scoring of one episode, and median times of one SCA iteration (CVXPY and
+    Clarabel apart), one slot, and one ``sca`` episode."""
     from lscbench.episodes import straight_flight_channels
     from lscbench.methods.model_based import SCAOracle
     from solvers.sca import solve_slot
@@ -130,6 +159,7 @@ def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str
         per_iter_solver.append(result.solver_s / result.iterations)
         per_slot.append(result.wall_s)
     lines = [
+        scoring_line(s),
         f"SCA iteration (median of {n_slots} slots): {1e3 * np.median(np.add(per_iter_cvxpy, per_iter_solver)):.1f} ms"
         f" = CVXPY {1e3 * np.median(per_iter_cvxpy):.1f} ms + Clarabel {1e3 * np.median(per_iter_solver):.1f} ms"
         "   (target <= 30 ms, CVXPY < solver)",
