@@ -575,7 +575,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         return report_error(exc)
     m = machine()
-    print(f"machine: {m['platform']}, {m['processor']}, {m['cpus']} CPUs, Python {m['python']}")
+    print(f"machine: {m['cpu']}, {m['cpus']} CPUs, {m['platform']}, Python {m['python']}")
     print(f"scenario: {args.scenario} (N={scenario.n_antennas}, M={scenario.n_uavs}, T={scenario.n_slots})")
     if args.what == "solvers":
         for line in bench_solvers(scenario, args.slots, args.sca_episodes):

@@ -18,6 +18,7 @@ from lscbench.harness.stats import Bootstrap, iqm, iqm_interval, probability_of_
 from lscbench.cli import parse_sweep, parse_sweeps
 from lscbench.harness import api
 from lscbench.harness.api import sweep_scenarios
+from lscbench.harness.results import cpu_model
 from lscbench.model.scenario import ConfigError
 
 from conftest import SHARES_SMALL_SMOKE, SMALL_SMOKE, SMALL_SMOKE_REFERENCE, assert_same_rows, compare_command
@@ -164,6 +165,11 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path, small_s
                      small_smoke.rows_of("curves", RESUMED).drop(columns="train_wall_s"))
     assert len(list(units.glob("sca-run0-*"))) == EPISODES  # one unit per episode:
     assert all(len(list(units.glob(f"sca-run0-*-ep{e}-{e}-*"))) == 1 for e in range(EPISODES))
+    # Every unit says where it ran, and a learner with how many torch threads it trained.
+    records = {p.name: json.loads((p / "unit.json").read_text()) for p in units.iterdir()}
+    assert {r["machine"]["cpu"] for r in records.values()} == {cpu_model()}
+    learner = next(r for name, r in records.items() if name.startswith("deeplsc-"))
+    assert learner["machine"]["torch_threads"] >= 1
 
 
 def test_episode_blocks_cover_every_episode_once():
