@@ -463,11 +463,33 @@ def bench_jobs(scenario: Scenario, episodes: int, jobs: tuple[int, ...] = (1, 2)
                 serial_unit_s = unit_s
     same = all(f.equals(frames[0]) for f in frames[1:])
     lines.append(f"episodes.parquet identical across --jobs (timings aside): {same}")
-    largest = max(serial_unit_s, key=serial_unit_s.get)
-    lines.append(f"largest unit {largest}: {serial_unit_s[largest] / times[0]:.3f} of the --jobs {jobs[0]} time, "
-                 "a floor on the ratio that no schedule of whole units beats")
+    workers = jobs[-1]
+    floor = best_makespan(list(serial_unit_s.values()), workers)
+    lines.append(f"best schedule of the --jobs {jobs[0]} unit times on {workers} workers: {floor:.1f} s = "
+                 f"{floor / times[0]:.3f} of the --jobs {jobs[0]} time, a floor on the ratio that no schedule of whole "
+                 "units beats (beyond it: each worker's start-up, its imports and first compiles, and the cores' "
+                 "contention)")
     lines.append(f"ratio --jobs {jobs[-1]} / --jobs {jobs[0]} = {times[-1] / times[0]:.3f}   (target <= 0.6)")
     return lines
+
+
+def best_makespan(seconds: list[float], workers: int) -> float:
+    """The least wall time (s) in which ``workers`` can run units of these ``seconds`` each, whole and without
+    overheads: every assignment is tried (the first unit's worker fixed, by symmetry), or, past a million of them,
+    the lower bound max(longest unit, total / workers)."""
+    import itertools
+
+    if workers == 1 or len(seconds) <= 1:
+        return sum(seconds) if workers == 1 else max(seconds, default=0.0)
+    if workers ** (len(seconds) - 1) > 1_000_000:
+        return max(max(seconds), sum(seconds) / workers)
+    best = float("inf")
+    for rest in itertools.product(range(workers), repeat=len(seconds) - 1):
+        loads = [0.0] * workers
+        for worker, duration in zip((0, *rest), seconds):
+            loads[worker] += duration
+        best = min(best, max(loads))
+    return best
 
 
 def unit_seconds(out: Path, episodes: pd.DataFrame) -> dict[str, float]:

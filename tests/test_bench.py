@@ -59,3 +59,13 @@ def test_the_gradient_check_reaches_single_uav_capacity_and_no_more():
     check = bench.gradient_check(Hc, hs, s, lam=0.0, starts=4)
     assert np.all(check <= capacity * (1 + 1e-12))
     np.testing.assert_allclose(check, capacity, rtol=1e-6)
+
+
+def test_the_best_schedule_is_the_least_makespan_and_never_below_the_simple_bounds():
+    # Two workers: {25.2} against {21.9, 7.2, 0.6} (makespan 29.7) loses to {25.2, 0.6} against {21.9, 7.2} (29.1).
+    assert bench.best_makespan([0.0, 7.2, 25.2, 21.9, 0.6], 2) == pytest.approx(29.1)
+    assert bench.best_makespan([3, 3, 2, 2, 2], 2) == 6  # 3+3 | 2+2+2, where longest-first gives 7
+    assert bench.best_makespan([1, 2, 3], 1) == 6
+    durations = list(np.random.default_rng(0).uniform(1, 10, 9))
+    for workers in (2, 3):
+        assert bench.best_makespan(durations, workers) >= max(max(durations), sum(durations) / workers) - 1e-12
