@@ -128,14 +128,18 @@ def scoring_line(scenario: Scenario) -> str:
     episodes = make_episodes(s, SCORED_EPISODES, seed=0, split="eval")
     paths = straight_flight_path(episodes.uav_start, episodes.uav_end, s.n_slots, s.uav_speed)
     sensing = np.zeros((s.n_slots, s.n_antennas, s.n_antennas))
+
+    def beams(row: int) -> np.ndarray:
+        return np.concatenate([rzf_beams(uav_channels(paths[row, :-1], s), s.noise_uav_w, s.p_max_w), sensing],
+                              axis=-1)
+
+    score_trajectory(s, episodes, 0, paths[0], beams(0))  # loads the solvers
     seconds = []
-    for i in range(-1, SCORED_EPISODES):
-        row = max(i, 0)
-        W = np.concatenate([rzf_beams(uav_channels(paths[row, :-1], s), s.noise_uav_w, s.p_max_w), sensing], axis=-1)
+    for row in range(SCORED_EPISODES):
+        W = beams(row)
         tic = time.perf_counter()
         score_trajectory(s, episodes, row, paths[row], W)
-        if i >= 0:
-            seconds.append(time.perf_counter() - tic)
+        seconds.append(time.perf_counter() - tic)
     return (f"scoring one eval episode, DPC bound included (median of {SCORED_EPISODES}): "
             f"{1e3 * np.median(seconds):.1f} ms   (target <= 100 ms)")
 

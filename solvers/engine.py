@@ -205,10 +205,9 @@ def _secular_mu(d: np.ndarray, c2: np.ndarray, warm: np.ndarray | None = None, n
 
 
 def _wmmse_step(slots: _Slots, V: np.ndarray, weight: np.ndarray, warm: np.ndarray | None = None
-                ) -> tuple[np.ndarray, np.ndarray | None]:
+                ) -> tuple[np.ndarray, np.ndarray]:
     """One minorise–maximise step from V (..., N, M+1) at per-problem weights (...) (bits per unit energy).
-    Returns the new V and the step's multipliers, which warm-start the next step's (``warm``): μ (...) of the
-    budget, or (..., 2) μ and ν of the budget and the energy floor under a floor."""
+    Returns the new V and the step's power multiplier μ (...), which warm-starts the next step's (``warm``)."""
     m = slots.a.shape[-2]
     a = slots.a
     G = a @ V  # (..., M, K): a_m^T v_k
@@ -243,8 +242,8 @@ def _power_limited(d: np.ndarray, C: np.ndarray, warm: np.ndarray | None = None
 
 
 def _energy_floored(d, C, q_e, proj, goal, warm: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The surrogate's maximiser under the budget and the energy floor, in the eigenbasis of A, and its two
-    multipliers (..., 2): μ of the budget and ν of the floor, whose μ warm-starts the next step's (``warm``).
+    """The surrogate's maximiser under the budget and the energy floor, in the eigenbasis of A, and its
+    budget's multiplier μ (...), which warm-starts the next step's (``warm``).
 
     The energy's linearisation at the current point, L(V) = 2 Re Σ_k conj(e^H v0_k) e^H v_k − E0, is a lower
     bound of the energy, so L ≥ goal keeps every step feasible. Its multiplier ν ≥ 0 adds ν·g_k,
@@ -259,7 +258,7 @@ def _energy_floored(d, C, q_e, proj, goal, warm: np.ndarray | None = None) -> tu
     c2 = np.sum(C.real**2 + C.imag**2, axis=-1)
     r = np.real(np.conj(q_e) * np.sum(np.conj(proj)[..., None, :] * C, axis=-1))
     g = (q_e.real**2 + q_e.imag**2) * energy0[..., None]
-    mu = _secular_mu(d, c2, None if warm is None else warm[..., 0])
+    mu = _secular_mu(d, c2, warm)
     nu = np.zeros(goal.shape)
     # L ≤ 2√E0 − E0 for unit power: from a point too far below the floor (an extrapolation) it cannot be met, and
     # the caller rejects the step as infeasible.
@@ -267,11 +266,11 @@ def _energy_floored(d, C, q_e, proj, goal, warm: np.ndarray | None = None) -> tu
                & (2 * np.sqrt(energy0) - energy0 >= goal * (1 + FLOOR_MARGIN)))
     if np.any(binding):
         rows = np.flatnonzero(binding)
-        start = mu[rows] if warm is None else warm[rows, 0]
+        start = mu[rows] if warm is None else warm[rows]
         mu[rows], nu[rows] = _floor_multipliers(d[rows], c2[rows], r[rows], g[rows], energy0[rows], goal[rows],
                                                 start)
     C = C + nu[..., None, None] * q_e[..., :, None] * proj[..., None, :]
-    return C * _inverse(d, mu)[..., None], np.stack([mu, nu], axis=-1)
+    return C * _inverse(d, mu)[..., None], mu
 
 
 def _inverse(d: np.ndarray, mu: np.ndarray) -> np.ndarray:
@@ -351,7 +350,7 @@ def _squarem(slots: _Slots, V: np.ndarray, weight: np.ndarray, max_cycles: int, 
     value = _feasible_objective(slots, V, weight)
     converged = np.zeros(value.shape, dtype=bool)
     active = np.arange(len(value))
-    mu = None  # each problem's last multipliers, once it has them
+    mu = None  # each problem's last power multiplier, once it has one
     steps = 0
     for _ in range(max_cycles):
         if not len(active):
@@ -364,7 +363,7 @@ def _squarem(slots: _Slots, V: np.ndarray, weight: np.ndarray, max_cycles: int, 
         norm_v = np.sqrt(np.sum(v.real**2 + v.imag**2, axis=(-2, -1)))
         alpha = np.minimum(-norm_r / np.where(norm_v > 0, norm_v, 1.0), -1.0)[:, None, None]
         V3, mu3 = _wmmse_step(sub, _unit_power(V0 - 2 * alpha * r + alpha**2 * v), w, mu2)
-        mu = np.zeros((len(value),) + mu3.shape[1:]) if mu is None else mu
+        mu = np.zeros(len(value)) if mu is None else mu
         mu[active] = mu3
         steps += 3
         f2, f3 = _feasible_objective(sub, V2, w), _feasible_objective(sub, V3, w)

@@ -159,8 +159,8 @@ def test_the_floored_step_is_the_surrogates_maximiser_under_both_constraints():
         return (2 * np.real(np.sum(np.conj(C) * X, axis=(-2, -1)))
                 - np.sum(d[:, :, None] * np.abs(X) ** 2, axis=(-2, -1)))
 
-    X, multipliers = _energy_floored(d, C, q, proj, goal)
-    X_warm, _ = _energy_floored(d, C, q, proj, goal, warm=multipliers * rng.uniform(0.5, 2.0, multipliers.shape))
+    X, mu = _energy_floored(d, C, q, proj, goal)
+    X_warm, _ = _energy_floored(d, C, q, proj, goal, warm=mu * rng.uniform(0.5, 2.0, mu.shape))
     for ours in (X, X_warm):
         assert np.all(np.sum(np.abs(ours) ** 2, axis=(-2, -1)) <= 1 + 1e-9)
         assert np.all(linearised(ours) >= goal * (1 - 1e-9))
