@@ -62,11 +62,54 @@ TRAINING_FIELDS = ("episode", "sum_rate", "sensing_snr_db")
 
 
 def _run_reporting(unit: Unit, events) -> UnitResult:
+    """Run ``unit``, putting its progress events on ``events``."""
     return run_unit(
         unit,
         on_episode=lambda: events.put(None),
         on_training=lambda record: events.put((unit, {k: record[k] for k in TRAINING_FIELDS})),
     )
+
+
+# The progress queue of this worker process, set by ``_start_worker``.
+_events = None
+
+
+def _start_worker(threads: int, events) -> None:
+    global _events
+    _events = events
+    _limit_threads(threads)
+
+
+def _run_in_worker(unit: Unit) -> UnitResult:
+    return _run_reporting(unit, _events)
+
+
+# What a local worker would otherwise import on its first unit: on two cores each worker's own imports of these
+# cost about 3 s, on the critical path of a parallel run (harness §3, bench jobs).
+PRELOAD = ("lscbench.harness.evaluate", "lscbench.model.presets", "torch", "torch._dynamo", "cvxpy", "clarabel")
+
+
+def pool_context() -> mp.context.BaseContext:
+    """The start method of local workers: where the platform has one, a fork server that has imported
+    ``PRELOAD`` and forks each worker from itself, else spawn. Forking this process is unsafe once torch's OpenMP
+    pool exists in it; the server only imports, so it has none. The server starts once per process, with one
+    thread for torch and BLAS; each worker then sets torch's threads to its share of the cores."""
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    from multiprocessing import forkserver  # POSIX only
+
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(list(PRELOAD))
+    previous = os.environ.get("OMP_NUM_THREADS")
+    os.environ["OMP_NUM_THREADS"] = "1"
+    try:
+        forkserver.ensure_running()
+    finally:
+        if previous is None:
+            del os.environ["OMP_NUM_THREADS"]
+        else:
+            os.environ["OMP_NUM_THREADS"] = previous
+    return ctx
 
 
 def _limit_threads(threads: int) -> None:
@@ -83,16 +126,18 @@ def run_local(units: list[Unit], jobs: int, progress: Progress = Progress()) -> 
         for unit in units:
             yield run_unit(unit, progress.on_episode, lambda record, unit=unit: progress.on_training(unit, record))
         return
-    ctx = mp.get_context("spawn")  # fork is unsafe once torch or BLAS threads exist
+    ctx = pool_context()
     workers = min(jobs, len(units))
     # Workers share the cores instead of oversubscribing them. The count depends on --jobs alone, so a resumed
     # run trains with the threads of an uninterrupted one.
     threads = max(1, (os.cpu_count() or 1) // jobs)
+    # A manager's queue, not a pipe shared by the workers: a worker that dies while writing to it cannot leave
+    # the others waiting on a lock. A put returns once the manager holds it, so a unit's events arrive before
+    # its result.
     with ctx.Manager() as manager, ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_limit_threads, initargs=(threads,)
+        max_workers=workers, mp_context=ctx, initializer=_start_worker, initargs=(threads, events := manager.Queue())
     ) as pool:
-        events = manager.Queue()
-        submitted = {pool.submit(_run_reporting, unit, events): unit for unit in units}
+        submitted = {pool.submit(_run_in_worker, unit): unit for unit in units}
         pending = set(submitted)
         while pending:
             done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
