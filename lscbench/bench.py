@@ -81,7 +81,7 @@ def bench_sb3_ppo(scenario: Scenario, rollouts: int = 3) -> list[str]:
     from stable_baselines3 import PPO
 
     from lscbench import methods
-    from lscbench.methods.sb3 import parallel_episodes
+    from lscbench.methods.sb3 import parallel_episodes, silent_logger
 
     s, T = scenario, scenario.n_slots
     learner = methods.get("sb3-ppo-shaped")
@@ -92,6 +92,7 @@ def bench_sb3_ppo(scenario: Scenario, rollouts: int = 3) -> list[str]:
         venv = learner.make_env(s, train, lambda record: None, envs)
         kwargs = learner.algorithm_kwargs(s, budget, envs, venv.action_space.shape[0])
         model = PPO(learner.learner.policy, venv, seed=0, device="cpu", **kwargs)
+        model.set_logger(silent_logger())
         steps = rollouts * kwargs["n_steps"] * envs
         tic = time.perf_counter()
         model.learn(total_timesteps=steps)

@@ -9,6 +9,7 @@ from lscbench.cli import scenario_with_overrides  # noqa: E402
 from lscbench.encoding import Formulation  # noqa: E402
 from lscbench.env import LSCEnv, RecordEpisodes, SafetyLayer, with_options  # noqa: E402
 from lscbench.episodes import make_episodes  # noqa: E402
+from lscbench.methods.sb3 import silent_logger  # noqa: E402
 from lscbench.model.reward import RewardConfig  # noqa: E402
 from lscbench.vec_env import BatchVecEnv  # noqa: E402
 
@@ -69,6 +70,7 @@ def test_ppo_learns_through_it_and_every_simulated_episode_is_recorded():
     records = []
     venv = BatchVecEnv(s, make_episodes(s, 4, seed=0, split="train"), 8, on_episode=records.append)
     model = PPO("MlpPolicy", venv, n_steps=s.n_slots, batch_size=80, n_epochs=1, seed=0, device="cpu")
+    model.set_logger(silent_logger())
     model.learn(total_timesteps=2 * 8 * s.n_slots)
     assert len(records) == 16 and model.num_timesteps == 16 * s.n_slots
     assert all(r["mission_ok"] for r in records)  # the straight-flight rule held in every simulated episode

@@ -78,6 +78,13 @@ updates rather than SB3's per-step overhead; the budgets of the committed runs (
 profile's for the others) are below it."""
 
 
+def silent_logger():
+    """An SB3 logger that writes nowhere: SB3's default makes an empty tempdir/SB3-<time> folder per learn()."""
+    from stable_baselines3.common.logger import Logger
+
+    return Logger(folder=None, output_formats=[])
+
+
 def parallel_episodes(simulated_episodes: int, least: int) -> int:
     """Episodes an SB3 learner plays at once at a budget of ``simulated_episodes``: the largest divisor of the
     budget up to max(``least``, ⌈budget / MAX_BATCHES⌉), so that every batch is full."""
@@ -182,10 +189,7 @@ class SB3Method(CausalMethod):
         kwargs = self.algorithm_kwargs(scenario, simulated, rollout_envs, env.action_space.shape[0])
         self.model = algorithm(self.learner.policy, env, seed=context.training_seed, device=context.device, verbose=0,
                                **kwargs)
-        from stable_baselines3.common.logger import Logger
-
-        # SB3's default logger makes an empty tempdir/SB3-<time> folder per learn(); this one writes nowhere.
-        self.model.set_logger(Logger(folder=None, output_formats=[]))
+        self.model.set_logger(silent_logger())
         # A gradient step is a step of the critic's optimiser (TD3, SAC) or of the policy's (PPO: one per mini-batch).
         steps: list[int] = []
         hook = getattr(self.model, "critic", self.model.policy).optimizer.register_step_post_hook(
