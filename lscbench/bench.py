@@ -72,33 +72,33 @@ SWEEP_TOP_BUDGET = 300_000
 ``sb3-ppo-shaped``."""
 
 
-def bench_sb3_ppo(scenario: Scenario, rollouts: int = 3) -> list[str]:
+def bench_sb3_ppo(scenario: Scenario, rollouts: int = 10) -> list[str]:
     """Slot-steps per second of ``sb3-ppo-shaped``'s training, env and learner together, with its own settings
     through ``BatchVecEnv``: at the sweep's top budget (many episodes at once) and at the profile ``quick``'s (one
-    at a time, as one Gymnasium env plays); and the vectorised env alone at the top budget's batch. ``rollouts``
-    PPO rollouts of each are timed, on ``quick``'s 300 train episodes."""
+    at a time, as one Gymnasium env plays), with the minutes its budget takes at that rate, val checkpoints
+    aside; and the vectorised env alone at the top budget's batch. ``rollouts`` PPO rollouts of each are timed
+    after an untimed one, on ``quick``'s 300 train episodes: the steady rate a long run trains at."""
     import torch
-    from stable_baselines3 import PPO
 
     from lscbench import methods
-    from lscbench.methods.sb3 import parallel_episodes, silent_logger
+    from lscbench.methods.sb3 import parallel_episodes, train_model
 
     s, T = scenario, scenario.n_slots
     learner = methods.get("sb3-ppo-shaped")
     train = make_episodes(s, 300, seed=0, split="train")
-    lines = [f"torch {torch.__version__}, {torch.get_num_threads()} threads; {rollouts} PPO rollouts each"]
+    lines = [f"torch {torch.__version__}, {torch.get_num_threads()} threads; {rollouts} PPO rollouts each, after one"]
     for budget in (SWEEP_TOP_BUDGET, len(train)):
         envs = parallel_episodes(budget, 1)
-        venv = learner.make_env(s, train, lambda record: None, envs)
-        kwargs = learner.algorithm_kwargs(s, budget, envs, venv.action_space.shape[0])
-        model = PPO(learner.learner.policy, venv, seed=0, device="cpu", **kwargs)
-        model.set_logger(silent_logger())
-        steps = rollouts * kwargs["n_steps"] * envs
+        model = learner.build_model(s, learner.make_env(s, train, lambda record: None, envs), budget, envs, seed=0)
+        rollout = model.n_steps * envs
+        train_model(model, rollout)  # untimed: a process's first rollout loads and allocates
         tic = time.perf_counter()
-        model.learn(total_timesteps=steps)
-        label = (f"sb3-ppo-shaped at {budget} episodes ({envs} at once, mini-batch {kwargs['batch_size']}, "
-                 f"{kwargs['n_epochs']} epochs)")
-        lines.append(f"{label:<76} {steps / (time.perf_counter() - tic):>9,.0f} slot-steps/s")
+        train_model(model, rollouts * rollout, reset_num_timesteps=False)
+        rate = rollouts * rollout / (time.perf_counter() - tic)
+        label = (f"sb3-ppo-shaped at {budget} episodes ({envs} at once, mini-batch {model.batch_size}, "
+                 f"{model.n_epochs} epochs)")
+        lines.append(f"{label:<76} {rate:>9,.0f} slot-steps/s; {budget} episodes in "
+                     f"{budget * T / rate / 60:.1f} min")
     envs = parallel_episodes(SWEEP_TOP_BUDGET, 1)
     venv = learner.make_env(s, train, lambda record: None, envs)
     actions = np.random.default_rng(0).uniform(-1, 1, (T, envs, venv.action_space.shape[0]))

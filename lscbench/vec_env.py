@@ -64,7 +64,10 @@ class BatchVecEnv(VecEnv):
         return self.core.reset().astype(np.float32)
 
     def step_async(self, actions: np.ndarray) -> None:
-        self.actions = np.asarray(actions, dtype=float)
+        actions = np.asarray(actions, dtype=float)
+        if not np.all(np.isfinite(actions)):  # a diverged policy: stop its run here, not in the physics
+            raise ValueError("actions: must be finite numbers in [-1, 1]; the learner gave NaN or inf")
+        self.actions = actions
 
     def step_wait(self):
         if self.core is None or self.actions is None:

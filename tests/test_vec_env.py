@@ -74,3 +74,15 @@ def test_ppo_learns_through_it_and_every_simulated_episode_is_recorded():
     model.learn(total_timesteps=2 * 8 * s.n_slots)
     assert len(records) == 16 and model.num_timesteps == 16 * s.n_slots
     assert all(r["mission_ok"] for r in records)  # the straight-flight rule held in every simulated episode
+
+
+def test_actions_that_are_not_finite_are_refused_before_they_reach_the_physics():
+    s = scenario_with_overrides("default", SMALL_SMOKE)
+    venv = BatchVecEnv(s, make_episodes(s, 2, seed=0, split="train"), 2)
+    venv.reset()
+    actions = np.zeros((2, venv.action_space.shape[0]))
+    actions[1, 0] = np.nan
+    with pytest.raises(ValueError, match="^actions: must be finite"):
+        venv.step(actions)
+    venv.step(np.zeros_like(actions))  # the batch is where it was: the refused step did not move it
+    assert venv.core.t == 1

@@ -18,6 +18,7 @@ import copy
 import importlib
 import importlib.util
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -83,6 +84,39 @@ def silent_logger():
     from stable_baselines3.common.logger import Logger
 
     return Logger(folder=None, output_formats=[])
+
+
+def step_tensors_together(model) -> None:
+    """Switch every optimiser of an SB3 model's policy to torch's multi-tensor (``foreach``) implementation,
+    keeping SB3's settings (PPO's Adam eps of 1e-5). On the CPU it does the per-tensor loop's arithmetic bit for
+    bit (test_sb3), in fewer Python calls per step."""
+    import torch
+
+    for module in model.policy.modules():
+        optimiser = getattr(module, "optimizer", None)
+        if isinstance(optimiser, torch.optim.Optimizer):
+            for group in optimiser.param_groups:
+                group["foreach"] = True
+
+
+def train_model(model, slot_steps: int, **learn_kwargs) -> None:
+    """``model.learn`` for ``slot_steps`` with torch.distributions' argument checks off: they change no number and
+    cost PPO about 3 % of its training time (bench env); the vectorised env refuses actions that are not finite,
+    which is what a diverged policy would have tripped them on."""
+    with unchecked_distributions():
+        model.learn(total_timesteps=slot_steps, **learn_kwargs)
+
+
+@contextmanager
+def unchecked_distributions():
+    import torch
+
+    previous = torch.distributions.Distribution._validate_args  # the default that set_default_validate_args sets
+    torch.distributions.Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        torch.distributions.Distribution.set_default_validate_args(previous)
 
 
 def parallel_episodes(simulated_episodes: int, least: int) -> int:
@@ -173,11 +207,21 @@ class SB3Method(CausalMethod):
                                                                                      self.learner.action_noise))
         return kwargs
 
+    def build_model(self, scenario: Scenario, env, simulated_episodes: int, rollout_envs: int, seed: int,
+                    device: str = "cpu"):
+        """The SB3 model this learner trains on ``env``: ``algorithm_kwargs``' settings, a logger that writes
+        nowhere, and optimisers that step all their tensors in one call."""
+        algorithm = getattr(importlib.import_module(self.learner.module), self.learner.algorithm)
+        kwargs = self.algorithm_kwargs(scenario, simulated_episodes, rollout_envs, env.action_space.shape[0])
+        model = algorithm(self.learner.policy, env, seed=seed, device=device, verbose=0, **kwargs)
+        model.set_logger(silent_logger())
+        step_tensors_together(model)
+        return model
+
     def learn(self, scenario: Scenario, context: FitContext, make_env: Callable[[Callable], Any],
               rollout_envs: int = 1) -> list[dict]:
         """Train ``self.model`` for the budget on the env ``make_env(on_episode)`` (which plays the train episodes in
         order, then again, ``rollout_envs`` at a time, and reports each finished one); the training records."""
-        algorithm = getattr(importlib.import_module(self.learner.module), self.learner.algorithm)
         records: list[dict] = []
 
         def on_episode(record: dict) -> None:
@@ -186,15 +230,12 @@ class SB3Method(CausalMethod):
 
         env = make_env(on_episode)
         simulated = self.training_records(context.training_episodes, context.simulated_episodes)
-        kwargs = self.algorithm_kwargs(scenario, simulated, rollout_envs, env.action_space.shape[0])
-        self.model = algorithm(self.learner.policy, env, seed=context.training_seed, device=context.device, verbose=0,
-                               **kwargs)
-        self.model.set_logger(silent_logger())
+        self.model = self.build_model(scenario, env, simulated, rollout_envs, context.training_seed, context.device)
         # A gradient step is a step of the critic's optimiser (TD3, SAC) or of the policy's (PPO: one per mini-batch).
         steps: list[int] = []
         hook = getattr(self.model, "critic", self.model.policy).optimizer.register_step_post_hook(
             lambda *args: steps.append(1))
-        self.model.learn(total_timesteps=simulated * scenario.n_slots)
+        train_model(self.model, simulated * scenario.n_slots)
         hook.remove()
         self.used = {"train_episodes": min(simulated, context.training_episodes), "simulated_episodes": len(records),
                      "gradient_steps": len(steps)}
