@@ -11,7 +11,7 @@ from lscbench.encoding import direct_action_dim
 from lscbench.harness.evaluate import Unit, run_unit, score_trajectory
 from lscbench.harness.executors import Progress, estimated_seconds, longest_first, run_local
 from lscbench.methods.base import CausalMethod, Decision
-from lscbench.profiles import PROFILES
+from lscbench.profiles import PROFILES, Profile
 
 import spec_physics
 
@@ -146,6 +146,21 @@ def test_process_pool_gives_the_same_records_as_in_process():
         assert len(calls) == 6
         frames.append(pd.DataFrame([row for r in results for row in r.episodes])[columns])
     pd.testing.assert_frame_equal(frames[0], frames[1])
+
+
+def test_each_unit_records_the_torch_threads_of_the_process_that_trained_it(monkeypatch):
+    """A learner's curve depends on its torch threads, so unit.json records them; they must be the worker's
+    share (cores // jobs), not the parent's, which may not have loaded torch at all."""
+    import os
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 4)  # so that --jobs 2 gives each worker 2 threads
+    s = Scenario.preset("default").replace(n_uavs=2, n_slots=20, uav_speed=20.0)
+    tiny = Profile("tiny", training_episodes=2, runs=2, fit_episodes=1)
+    units = [Unit("ac2", run, s, 1, 0, tiny) for run in (0, 1)]
+    assert [r.machine["torch_threads"] for r in run_local(units, 2)] == [2, 2]
+    import torch
+
+    assert [r.machine["torch_threads"] for r in run_local(units, 1)] == [torch.get_num_threads()] * 2
 
 
 def test_harness_scores_agree_with_the_environment():

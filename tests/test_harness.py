@@ -18,7 +18,7 @@ from lscbench.harness.stats import Bootstrap, iqm, iqm_interval, probability_of_
 from lscbench.cli import parse_sweep, parse_sweeps
 from lscbench.harness import api
 from lscbench.harness.api import sweep_scenarios
-from lscbench.harness.results import cpu_model
+from lscbench.harness.evaluate import cpu_model
 from lscbench.model.scenario import ConfigError
 
 from conftest import SHARES_SMALL_SMOKE, SMALL_SMOKE, SMALL_SMOKE_REFERENCE, assert_same_rows, compare_command

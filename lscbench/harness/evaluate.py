@@ -8,9 +8,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
+import platform
+import sys
 import time
 import traceback
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable
 
@@ -97,6 +101,8 @@ class UnitResult:
     errors: list[dict[str, Any]] = field(default_factory=list)
     train_s: float = 0.0
     fitted: dict[str, Any] = field(default_factory=dict)
+    machine: dict[str, Any] = field(default_factory=dict)
+    """``unit_machine()`` of the process that ran the unit (a local worker, a Ray node), read where it ran."""
 
 
 def method_rng(seed: int, run: int, episode: int) -> np.random.Generator:
@@ -232,11 +238,33 @@ def episode_keys(unit: Unit, method: Method, episodes: Episodes, row: int) -> di
     }
 
 
+@lru_cache(maxsize=1)
+def cpu_model() -> str:
+    """The CPU's model name (Linux's /proc/cpuinfo), else what ``platform`` knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def unit_machine() -> dict[str, Any]:
+    """Where this process runs a unit: the CPU model and, where torch is loaded, its intra-op threads. A learner's training curve
+    is the same for the same seed, code and torch build on the same CPU model and thread count; across CPU models
+    the float32 kernels round differently, and training grows that difference."""
+    torch = sys.modules.get("torch")
+    return {"cpu": cpu_model(), "cpus": os.cpu_count(),
+            "torch_threads": torch.get_num_threads() if torch is not None else None}
+
+
 def crashed_unit(unit: Unit, trace: str) -> UnitResult:
     """The result of a unit whose worker died: every episode row failed, and the traceback kept."""
     episodes = unit.eval_episodes()
     method = methods.get(unit.method)
-    result = UnitResult(unit, errors=[{"method": unit.method, "run": unit.run, "stage": "worker", "traceback": trace}])
+    result = UnitResult(unit, errors=[{"method": unit.method, "run": unit.run, "stage": "worker", "traceback": trace}],
+                        machine=dict(unit_machine(), torch_threads=None))  # the worker's threads died with it
     for row in range(len(episodes)):
         keys = episode_keys(unit, method, episodes, row)
         result.episodes.append(dict(keys, **failed_record(), decide_ms=float("nan"), status="error", wall_s=0.0))
@@ -272,6 +300,7 @@ def run_unit(
         fit_error = traceback.format_exc()
         result.errors.append({"method": unit.method, "run": unit.run, "stage": "fit", "traceback": fit_error})
     result.train_s = time.perf_counter() - tic
+    result.machine = unit_machine()
 
     for row in range(len(episodes)):
         keys = episode_keys(unit, method, episodes, row)

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lscbench.harness.evaluate import Unit, UnitResult
+from lscbench.harness.evaluate import Unit, UnitResult, cpu_model
 from lscbench.model.record import closest_approaches, feasible_score
 from lscbench.model.scenario import Scenario
 from lscbench.files import atomic_write, write_json, write_text  # noqa: F401  (the harness writes through here)
@@ -62,7 +62,7 @@ def write_unit(out: Path, result: UnitResult) -> Path:
         # The commit and the machine are kept per unit: a resumed run may assemble units that different code
         # versions, or different machines, made.
         record = {"unit": result.unit.identity(), "train_s": result.train_s, "fitted": result.fitted,
-                  "errors": result.errors, "git_commit": git_commit(), "machine": unit_machine()}
+                  "errors": result.errors, "git_commit": git_commit(), "machine": result.machine}
         (tmp / "unit.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
         if final.exists():  # a rerun replaces the earlier result (a crash here only loses this unit)
             shutil.rmtree(final)
@@ -169,24 +169,3 @@ def machine() -> dict[str, Any]:
         "cpus": os.cpu_count(),
         "python": sys.version.split()[0],
     }
-
-
-@lru_cache(maxsize=1)
-def cpu_model() -> str:
-    """The CPU's model name (Linux's /proc/cpuinfo), else what ``platform`` knows."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def unit_machine() -> dict[str, Any]:
-    """Where a unit ran: the CPU model and, where torch is loaded, its intra-op threads. A learner's training curve
-    is the same for the same seed, code and torch build on the same CPU model and thread count; across CPU models
-    the float32 kernels round differently, and training grows that difference."""
-    torch = sys.modules.get("torch")
-    return {"cpu": cpu_model(), "cpus": os.cpu_count(),
-            "torch_threads": torch.get_num_threads() if torch is not None else None}
