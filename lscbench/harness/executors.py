@@ -90,13 +90,14 @@ PRELOAD = ("lscbench.harness.evaluate", "lscbench.model.presets", "torch", "torc
 
 
 def pool_context() -> mp.context.BaseContext:
-    """The start method of local workers: where the platform has one, a fork server that has imported
-    ``PRELOAD`` and forks each worker from itself, else spawn. Forking this process is unsafe once torch's OpenMP
-    pool exists in it; the server only imports, so it has none. The server starts once per process, with one
-    thread for torch and BLAS; each worker then sets torch's threads to its share of the cores."""
-    if "forkserver" not in mp.get_all_start_methods():
+    """The start method of local workers: on Linux, a fork server that has imported ``PRELOAD`` and forks each
+    worker from itself; elsewhere spawn (macOS's system libraries are not safe to fork once loaded, and Windows
+    cannot fork). Forking this process is unsafe once torch's OpenMP pool exists in it; the server only imports,
+    so it has none. The server starts once per process, with one thread for torch and BLAS; each worker then sets
+    torch's threads to its share of the cores."""
+    if not sys.platform.startswith("linux"):
         return mp.get_context("spawn")
-    from multiprocessing import forkserver  # POSIX only
+    from multiprocessing import forkserver
 
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(list(PRELOAD))
