@@ -62,26 +62,11 @@ TRAINING_FIELDS = ("episode", "sum_rate", "sensing_snr_db")
 
 
 def _run_reporting(unit: Unit, events) -> UnitResult:
-    """Run ``unit``, putting its progress events on ``events``."""
     return run_unit(
         unit,
         on_episode=lambda: events.put(None),
         on_training=lambda record: events.put((unit, {k: record[k] for k in TRAINING_FIELDS})),
     )
-
-
-# The progress queue of this worker process, set by ``_start_worker``.
-_events = None
-
-
-def _start_worker(threads: int, events) -> None:
-    global _events
-    _events = events
-    _limit_threads(threads)
-
-
-def _run_in_worker(unit: Unit) -> UnitResult:
-    return _run_reporting(unit, _events)
 
 
 # What a local worker would otherwise import on its first unit: on two cores each worker's own imports of these
@@ -114,8 +99,9 @@ def pool_context() -> mp.context.BaseContext:
 
 
 def _limit_threads(threads: int) -> None:
-    """Torch's intra-op threads: torch reads OMP_NUM_THREADS when it loads, so a worker whose units never train
-    never pays for loading it; a worker that already has it (a reused Ray worker) is told directly."""
+    """Torch's intra-op threads: torch reads OMP_NUM_THREADS when it loads, so a spawned worker whose units never
+    train never pays for loading it; a worker that already has it (forked from the server, a reused Ray worker) is
+    told directly."""
     os.environ["OMP_NUM_THREADS"] = str(threads)
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(threads)
@@ -133,12 +119,12 @@ def run_local(units: list[Unit], jobs: int, progress: Progress = Progress()) -> 
     # run trains with the threads of an uninterrupted one.
     threads = max(1, (os.cpu_count() or 1) // jobs)
     # A manager's queue, not a pipe shared by the workers: a worker that dies while writing to it cannot leave
-    # the others waiting on a lock. A put returns once the manager holds it, so a unit's events arrive before
-    # its result.
+    # the others waiting on a lock.
     with ctx.Manager() as manager, ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_start_worker, initargs=(threads, events := manager.Queue())
+        max_workers=workers, mp_context=ctx, initializer=_limit_threads, initargs=(threads,)
     ) as pool:
-        submitted = {pool.submit(_run_in_worker, unit): unit for unit in units}
+        events = manager.Queue()
+        submitted = {pool.submit(_run_reporting, unit, events): unit for unit in units}
         pending = set(submitted)
         while pending:
             done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
