@@ -128,21 +128,13 @@ def test_evaluation_sees_the_observation_training_saw(method):
         np.testing.assert_allclose(decision.W, core.W[0, t], rtol=1e-6, atol=1e-9 * np.abs(core.W).max())
 
 
-
-def optimiser_groups(model) -> list[dict]:
-    import torch
-
-    optimisers = [getattr(module, "optimizer", None) for module in model.policy.modules()]
-    return [group for o in optimisers if isinstance(o, torch.optim.Optimizer) for group in o.param_groups]
-
-
 @pytest.mark.parametrize("method, slots", [("sb3-ppo-shaped", 2 * 120), ("sb3-td3", 1100)])
 def test_multi_tensor_optimisers_train_bit_for_bit_as_sb3s_default(method, slots):
     """``build_model`` switches the optimisers to foreach for speed; the weights after training (PPO's epochs, TD3's
     gradient steps past learning_starts) must equal those of the model SB3 builds from the same settings."""
     import torch
 
-    from lscbench.methods.sb3 import silent_logger
+    from lscbench.methods.sb3 import policy_optimisers, silent_logger
 
     learner, s = methods.get(method), small()
     algorithm = getattr(importlib.import_module(learner.learner.module), learner.learner.algorithm)
@@ -155,7 +147,8 @@ def test_multi_tensor_optimisers_train_bit_for_bit_as_sb3s_default(method, slots
     weights = []
     for build in (lambda env: learner.build_model(s, env, 6, 1, seed=0), sb3_default):  # SB3 seeds torch's RNG
         model = build(learner.make_env(s, episodes, lambda record: None))
-        assert all(bool(group["foreach"]) is (build is not sb3_default) for group in optimiser_groups(model))
+        groups = [group for optimiser in policy_optimisers(model) for group in optimiser.param_groups]
+        assert groups and all(bool(group["foreach"]) is (build is not sb3_default) for group in groups)
         model.set_logger(silent_logger())
         model.learn(total_timesteps=slots)
         weights.append(torch.cat([p.detach().flatten() for p in model.policy.parameters()]))

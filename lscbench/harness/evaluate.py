@@ -251,9 +251,9 @@ def cpu_model() -> str:
 
 
 def unit_machine() -> dict[str, Any]:
-    """Where this process runs a unit: the CPU model and, where torch is loaded, its intra-op threads. A learner's training curve
-    is the same for the same seed, code and torch build on the same CPU model and thread count; across CPU models
-    the float32 kernels round differently, and training grows that difference."""
+    """Where this process runs a unit: the CPU model and, where torch is loaded, its intra-op threads. A learner's
+    training curve is the same for the same seed, code and torch build on the same CPU model and thread count;
+    across CPU models the float32 kernels round differently, and training grows that difference."""
     torch = sys.modules.get("torch")
     return {"cpu": cpu_model(), "cpus": os.cpu_count(),
             "torch_threads": torch.get_num_threads() if torch is not None else None}

@@ -86,17 +86,21 @@ def silent_logger():
     return Logger(folder=None, output_formats=[])
 
 
+def policy_optimisers(model) -> list:
+    """The torch optimisers of an SB3 model's policy: PPO's one, TD3's and SAC's actor and critic."""
+    import torch
+
+    optimisers = [getattr(module, "optimizer", None) for module in model.policy.modules()]
+    return [o for o in optimisers if isinstance(o, torch.optim.Optimizer)]
+
+
 def step_tensors_together(model) -> None:
     """Switch every optimiser of an SB3 model's policy to torch's multi-tensor (``foreach``) implementation,
     keeping SB3's settings (PPO's Adam eps of 1e-5). On the CPU it does the per-tensor loop's arithmetic bit for
     bit (test_sb3), in fewer Python calls per step."""
-    import torch
-
-    for module in model.policy.modules():
-        optimiser = getattr(module, "optimizer", None)
-        if isinstance(optimiser, torch.optim.Optimizer):
-            for group in optimiser.param_groups:
-                group["foreach"] = True
+    for optimiser in policy_optimisers(model):
+        for group in optimiser.param_groups:
+            group["foreach"] = True
 
 
 def train_model(model, slot_steps: int, **learn_kwargs) -> None:
