@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from lscbench.harness.stats import HEADLINE, Bootstrap, Improvement, probability_of_improvement
+from lscbench.harness.stats import HEADLINE, Bootstrap, Improvement, probability_of_improvement, scored_rows
 
 REPRODUCED, DIRECTION, NOT_REPRODUCED, UNMEASURED = "reproduced", "direction only", "not reproduced", \
     "not yet measured"
@@ -73,8 +73,8 @@ class Claim:
 
 def mean_rate(episodes: pd.DataFrame, method: str, metric: str = HEADLINE) -> float:
     """Mean eval ``metric`` (the feasible sum-rate unless named) of ``method`` over its finished runs × episodes
-    (NaN if it has none)."""
-    rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
+    (NaN if it has none); a failed episode scores 0 on the headline (``scored_rows``)."""
+    rows = scored_rows(episodes[episodes["method"] == method], metric)
     return float(rows[metric].mean()) if len(rows) else float("nan")
 
 
@@ -261,7 +261,7 @@ def monotone_claims(episodes: pd.DataFrame, field: str, runs: str, boot: Bootstr
     values must be a clear rise (``rise``), as the module's rule asks of every difference."""
     claims = []
     for method in PAPER_SENSING_DB:
-        rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
+        rows = scored_rows(episodes[episodes["method"] == method])
         means = rows.groupby(field)[HEADLINE].mean().reindex(GRIDS[field])
         wording = f"{method}: sum-rate rises with {field}"
         text = ", ".join("—" if np.isnan(v) else f"{v:.1f}" for v in means) + f" at {field} = " + \

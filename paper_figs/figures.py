@@ -17,7 +17,7 @@ import pandas as pd  # noqa: E402
 
 from lscbench.files import atomic_write  # noqa: E402
 from paper_figs.data import DIRECT, ORACLE, methods_present  # noqa: E402
-from lscbench.harness.stats import HEADLINE  # noqa: E402
+from lscbench.harness.stats import HEADLINE, scored_rows  # noqa: E402
 from paper_figs.tables import moving_average  # noqa: E402
 
 LABELS = {"deeplsc": "DeepLSC", "deeplsc-cne": "DeepLSC-CNE", "deeplsc-cer": "DeepLSC-CER",
@@ -92,7 +92,7 @@ def reference_levels(episodes: pd.DataFrame, bound: float) -> dict[str, tuple[fl
     specs."""
     levels = {}
     for method in (DIRECT, ORACLE):
-        rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
+        rows = scored_rows(episodes[episodes["method"] == method])
         if len(rows):
             kw = style(method)
             levels[f"{kw['label']} (eval mean, feasible)"] = (rows[HEADLINE].mean(),

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from lscbench.harness.stats import (
-    HEADLINE, MOVING_WINDOW, Bootstrap, normalised_score, probability_of_improvement, summary_table,
+    HEADLINE, MOVING_WINDOW, Bootstrap, normalised_score, probability_of_improvement, scored_rows, summary_table,
 )
 from paper_figs.data import DIRECT, ORACLE, RANDOM, SWEEP, methods_present
 
@@ -179,13 +179,13 @@ PROFILE_TAUS = (0.1, 0.25, 0.5, 0.75, 0.9)
 def normalised_scores(episodes: pd.DataFrame) -> pd.DataFrame:
     """Per method, scenario, run and eval episode: (F − F_random) / (F_sca − F_random) of the feasible sum-rate F,
     the two references taken on the same scenario and episode. Scenarios lacking either reference, and episodes
-    where the two tie (the oracle kept no constraint either), are left out; a failed episode scores −inf (it
-    meets no threshold).
+    where the two tie (the oracle kept no constraint either), are left out; a failed episode's feasible sum-rate
+    is 0, as any infeasible episode's (harness §1).
 
     Returns columns method, scenario_hash, run, episode, score.
     """
     def reference(method: str) -> pd.Series:
-        rows = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
+        rows = scored_rows(episodes[episodes["method"] == method])
         return rows.groupby(["scenario_hash", "episode"])[HEADLINE].mean()
 
     low, high = reference(RANDOM), reference(ORACLE)
@@ -193,7 +193,6 @@ def normalised_scores(episodes: pd.DataFrame) -> pd.DataFrame:
     floor, ceiling = low.reindex(keys).to_numpy(), high.reindex(keys).to_numpy()
     with np.errstate(divide="ignore", invalid="ignore"):
         score = normalised_score(episodes[HEADLINE].to_numpy(), floor, ceiling)
-    score = np.where(episodes["status"].to_numpy() == "ok", score, -np.inf)
     frame = episodes[["method", "scenario_hash", "run", "episode"]].assign(score=score)
     return frame[np.isfinite(floor) & np.isfinite(ceiling) & (ceiling != floor)].reset_index(drop=True)
 
@@ -231,12 +230,13 @@ def decision_table(episodes: pd.DataFrame, train_s: dict[tuple[str, str], float]
     decisions first."""
     rows = []
     for method in methods_present(episodes):
-        group = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
+        group = episodes[episodes["method"] == method]
+        finished = scored_rows(group, "sum_rate")
         runs = max(1, group["run"].nunique())
         scenario = group["scenario_hash"].iloc[0] if len(group) else ""
         rows.append({"method": method, "feasible_sum_rate_mean": group[HEADLINE].mean(),
-                     "sum_rate_mean": group["sum_rate"].mean(), "feasible_%": 100.0 * group["feasible"].mean(),
-                     "decide_ms_median": group["decide_ms"].median(),
+                     "sum_rate_mean": finished["sum_rate"].mean(), "feasible_%": 100.0 * group["feasible"].mean(),
+                     "decide_ms_median": finished["decide_ms"].median(),
                      "train_s_per_run": train_s.get((scenario, method), 0.0) / runs})
     return pd.DataFrame(rows).sort_values("decide_ms_median", kind="stable").reset_index(drop=True)
 
@@ -346,10 +346,10 @@ def experience_table(sweep: pd.DataFrame, levels: dict[str, dict[str, float]]) -
     # (not the SB3 learners nor the hybrids); every learner is scored here on the eval split, on which no budget
     # was chosen, as every published score is.
     rows = []
-    scored = sweep[sweep["status"] == "ok"] if len(sweep) else sweep
-    present = methods_present(scored)
+    present = methods_present(sweep)
     for method in [m for m in SWEEP if m in present] + [m for m in present if m not in SWEEP]:
-        for budget, group in scored[scored["method"] == method].groupby("budget"):
+        for budget, group in sweep[sweep["method"] == method].groupby("budget"):
+            raw = scored_rows(group, "sum_rate")["sum_rate"].mean()
             per_run = group.groupby("run")[HEADLINE].mean()
             mean = group[HEADLINE].mean()
             rows.append({"method": method, "budget": int(budget), "runs": len(per_run),
@@ -359,9 +359,9 @@ def experience_table(sweep: pd.DataFrame, levels: dict[str, dict[str, float]]) -
                          "feasible_%": 100.0 * group["feasible"].mean(),
                          "collision_free_%": 100.0 * (group["n_collisions"] == 0).mean(),
                          "feasible_sum_rate_mean": mean, "feasible_sum_rate_run_min": per_run.min(),
-                         "feasible_sum_rate_run_max": per_run.max(), "raw_sum_rate_mean": group["sum_rate"].mean(),
+                         "feasible_sum_rate_run_max": per_run.max(), "raw_sum_rate_mean": raw,
                          **{f"of_{m}": mean / level["feasible"] for m, level in levels.items()},
-                         **{f"raw_of_{m}": group["sum_rate"].mean() / level["raw"] for m, level in levels.items()}})
+                         **{f"raw_of_{m}": raw / level["raw"] for m, level in levels.items()}})
     table = pd.DataFrame(rows, columns=columns)
     apg = table[table["method"] == "apg"].set_index("budget")["feasible_sum_rate_mean"]
     table["of_apg"] = table["feasible_sum_rate_mean"] / table["budget"].map(apg)
@@ -408,11 +408,10 @@ def question_table(episodes: pd.DataFrame, boot: Bootstrap) -> pd.DataFrame:
                "ratio", "p_a_beats_b", "p_low", "p_high"]
     rows = []
     present = set(episodes["method"])
-    ok = episodes[episodes["status"] == "ok"]
     for a, b, question in QUESTIONS:
         if a not in present or b not in present:
             continue
-        side = {m: ok[ok["method"] == m] for m in (a, b)}
+        side = {m: episodes[episodes["method"] == m] for m in (a, b)}
         rate_a, rate_b = (side[m][HEADLINE].mean() for m in (a, b))
         poi = probability_of_improvement(episodes, a, b, boot=boot)
         rows.append({"a": a, "b": b, "question": question, "feasible_%_a": 100.0 * side[a]["feasible"].mean(),

@@ -361,9 +361,10 @@ def test_performance_profiles_normalise_each_episode_by_random_and_the_oracle():
     assert ac2.to_dict() == {0.0: 1.0, 0.45: 0.75, 0.5: 0.5, 0.55: 0.25, 1.0: 0.0}  # scores .44 .48 .52 .56
     for _, shares in profile.groupby("method")["share"]:
         assert np.all(np.diff(shares.to_numpy()) <= 0)  # a share can only fall as τ rises
-    # A failed episode meets no threshold; a scenario without its references drops out.
+    # A failed episode scores 0 (harness §1), below random's level, so it meets no threshold; a scenario without
+    # its references drops out.
     failed = episodes.copy()
-    failed.loc[(failed["method"] == "ac2") & (failed["episode"] == 0), "status"] = "error"
+    failed.loc[(failed["method"] == "ac2") & (failed["episode"] == 0), ["status", "feasible_sum_rate"]] = ["error", 0.0]
     again = tables.performance_profile(tables.normalised_scores(failed), np.array([0.0]))
     assert again.set_index("method").loc["ac2", "share"] == pytest.approx(1 - 4 / 16)
     lonely = episodes[~((episodes["scenario_hash"] == "m3") & (episodes["method"] == "random"))]

@@ -6,8 +6,8 @@ import pytest
 
 from lscbench import Scenario, make_episodes
 from lscbench.harness.results import complete_episodes
-from lscbench.harness.evaluate import slot_rows
-from lscbench.harness.stats import summary_table, terminal_table
+from lscbench.harness.evaluate import failed_record, slot_rows
+from lscbench.harness.stats import probability_of_improvement, summary_table, terminal_table
 from lscbench.model.mobility import straight_flight_path
 from lscbench.model.record import episode_records, feasible_score
 from lscbench.model.signal import scale_to_power
@@ -16,7 +16,7 @@ from lscbench.model.signal import scale_to_power
 def test_feasible_score_is_the_sum_rate_where_feasible_and_zero_elsewhere():
     rates = np.array([120.5, 80.0, np.nan, 0.0])
     feasible = np.array([True, False, False, True])
-    np.testing.assert_array_equal(feasible_score(rates, feasible), [120.5, 0.0, np.nan, 0.0])
+    np.testing.assert_array_equal(feasible_score(rates, feasible), [120.5, 0.0, 0.0, 0.0])
 
 
 def constructed_records(collide: bool):
@@ -95,6 +95,32 @@ def test_the_summary_ranks_by_feasible_sum_rate_and_reports_the_raw_one_beside_i
     assert crash["min_uav_distance_m"] == 4.0 and crash["of_oracle"] == pytest.approx(125 / 400)
     assert table.loc["careful", "score"] == pytest.approx(300 / 400)  # random's feasible sum-rate is 0
     assert table.loc["careful", "train_s"] == 12.0
+
+
+def test_a_failed_episode_scores_zero_so_failing_cannot_raise_a_methods_mean():
+    # 'flaky' scores 100 where it finishes and fails on two episodes; 'steady' scores 80 on all four. Leaving the
+    # failures out would rank flaky first at 100.
+    rows = []
+    for method, rates in (("flaky", (100.0, 100.0, None, None)), ("steady", (80.0,) * 4)):
+        for run in (0, 1):
+            for episode, rate in enumerate(rates):
+                record = failed_record() if rate is None else {
+                    "sum_rate": rate, "feasible": True, "feasible_sum_rate": rate, "mission_ok": True,
+                    "sensing_ok": True, "power_ok": True, "speed_ok": True, "n_collisions": 0,
+                    "min_uav_distance_m": 12.0, "min_target_distance_m": 30.0, "bf_efficiency": 0.5,
+                    "sensing_snr_db": 1.5, "solver_warnings": 0}
+                rows.append(dict(record, scenario_hash="s", method=method, oracle=False, run=run, episode=episode,
+                                 episode_hash=f"e{episode}", decide_ms=1.0,
+                                 status="ok" if rate is not None else "error"))
+    episodes = pd.DataFrame(rows)
+    table = summary_table(episodes, {}).set_index("method")
+    assert list(table.index) == ["steady", "flaky"]
+    flaky = table.loc["flaky"]
+    assert flaky["feasible_sum_rate_mean"] == 50.0 and flaky["feasible_%"] == 50.0 and flaky["errors"] == 4
+    assert flaky["sum_rate_mean"] == 100.0  # the raw figure is over the finished episodes only
+    assert np.isfinite(flaky["iqm_ci_low"]) and flaky["iqm_ci_low"] <= 50.0 <= flaky["iqm_ci_high"]
+    # steady beats flaky on the two failed episodes and loses on the two others: one half, not zero
+    assert probability_of_improvement(episodes, "steady", "flaky").probability == 0.5
 
 
 def test_the_terminal_summary_fits_120_columns():

@@ -334,11 +334,12 @@ def run_unit(
 
 
 def failed_record() -> dict[str, Any]:
-    """The §7 record of an episode whose method failed: no metrics, nothing met."""
+    """The §7 record of an episode whose method failed: no metrics, nothing met, and a feasible sum-rate of 0
+    (harness §1: it is not feasible)."""
     nan = float("nan")
     return {
         "sum_rate": nan, "mean_rate": nan, "sensing_snr_db": nan, "min_slot_snr_db": nan, "bf_efficiency": nan,
         "mission_ok": False, "n_collisions": -1, "power_ok": False, "speed_ok": False,
-        "sensing_ok": False, "feasible": False, "feasible_sum_rate": nan, "min_uav_distance_m": nan,
+        "sensing_ok": False, "feasible": False, "feasible_sum_rate": 0.0, "min_uav_distance_m": nan,
         "min_target_distance_m": nan, "solver_warnings": 0,
     }

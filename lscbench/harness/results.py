@@ -93,11 +93,12 @@ def read_unit_folder(folder: Path, scenario: Scenario) -> tuple[dict[str, pd.Dat
 def complete_episodes(episodes: pd.DataFrame, slots: pd.DataFrame, scenario: Scenario) -> pd.DataFrame:
     """Re-score stored episode rows that lack ``feasible_sum_rate`` or the closest approaches, from their own
     record (sum_rate, feasible) and their recorded positions (slots.parquet), by the functions that score new
-    records (``lscbench.model.record``). Rows that have them are returned unchanged."""
+    records (``lscbench.model.record``), and give a failed episode that older units left at NaN its feasible
+    sum-rate of 0. Rows that have them are returned unchanged."""
     if not len(episodes):
         return episodes
     episodes = episodes.copy()
-    if "feasible_sum_rate" not in episodes:
+    if "feasible_sum_rate" not in episodes or episodes["feasible_sum_rate"].isna().any():
         episodes["feasible_sum_rate"] = feasible_score(episodes["sum_rate"], episodes["feasible"])
     if "min_uav_distance_m" not in episodes:
         s = scenario

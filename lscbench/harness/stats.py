@@ -20,6 +20,13 @@ MOVING_WINDOW = 200
 paper's learning-curve metric."""
 
 
+def scored_rows(episodes: pd.DataFrame, metric: str = HEADLINE) -> pd.DataFrame:
+    """The rows of episodes.parquet on which ``metric`` is defined: every row for the headline (a failed episode
+    is infeasible and scores 0 there, harness §1, so failing cannot raise a method's mean), the finished ones
+    (``status`` "ok") for any other figure, which a failed episode does not have."""
+    return episodes if metric == HEADLINE else episodes[episodes["status"] == "ok"]
+
+
 @dataclass(frozen=True)
 class Bootstrap:
     """How intervals are resampled; recorded in meta.json and under the summary table."""
@@ -54,7 +61,10 @@ def iqm_interval(scores: np.ndarray, boot: Bootstrap = Bootstrap()) -> tuple[flo
     scores: (R, E); row r holds run r's scores on the E eval episodes, which every run shares. Runs and episodes
     are resampled independently (a crossed bootstrap through ``scipy.stats.bootstrap``, whose samples here are the
     run and episode indices), so the interval carries both the training-seed and the episode variation; with one
-    run only the episodes are resampled. Episodes that some run failed (NaN) are left out. Returns (low, high):
+    run only the episodes are resampled. harness §1 names a stratified bootstrap, rliable's, which redraws runs
+    within each task and keeps the tasks; here the tasks would be the eval episodes, a random sample of the
+    episode distribution rather than a fixed set of games, so they are resampled too (with one run a stratified
+    interval would have zero width). Episodes with a NaN score in some run are left out. Returns (low, high):
     NaN where fewer than two episodes remain, and (v, v) where every score is v.
     """
     scores = np.asarray(scores, dtype=float)
@@ -100,9 +110,8 @@ def probability_of_improvement(
     a sweep's probability averages over all its scenarios' episodes (select one scenario's rows for one). The
     interval resamples the eval episodes (percentile bootstrap); NaN where fewer than two episodes are shared.
     """
-    ok = episodes[episodes["status"] == "ok"]
     per_episode = []
-    for _, group in ok.groupby(["scenario_hash", "episode_hash"], sort=True):
+    for _, group in scored_rows(episodes, metric).groupby(["scenario_hash", "episode_hash"], sort=True):
         a = group.loc[group["method"] == x, metric].to_numpy(float)
         b = group.loc[group["method"] == y, metric].to_numpy(float)
         if a.size and b.size:
@@ -143,8 +152,9 @@ def summary_table(
     episodes: rows of episodes.parquet. train_s: total training seconds per (scenario_hash, method). by: the
     scenario columns that tell the swept scenarios apart; they lead the table.
     Columns: the share of episodes feasible and meeting each constraint (collision-free included); the mean and
-    IQM of the feasible sum-rate over runs × episodes, with the IQM's bootstrap interval (``iqm_interval``); the
-    mean sum_rate over all episodes and over the feasible ones; the normalised score (F − F_random) /
+    IQM of the feasible sum-rate over runs × episodes, a failed episode's 0 included (``scored_rows``), with the
+    IQM's bootstrap interval (``iqm_interval``); the mean sum_rate over the finished episodes and over the
+    feasible ones; the normalised score (F − F_random) /
     (F_oracle − F_random) of the mean feasible sum-rate F, and F as a share of the oracle's (``of_oracle``), where
     the scenario has both (NaN without an oracle); mean bf_efficiency and sensing_snr_db; the worst UAV–UAV and
     UAV–target distances (m) and the mean number of violations per episode; median decide_ms; total training
@@ -168,8 +178,8 @@ def summary_table(
             "collision_free_%": 100.0 * float(np.mean(group["n_collisions"] == 0)),
             "power_ok_%": 100.0 * float(group["power_ok"].mean()),
             "speed_ok_%": 100.0 * float(group["speed_ok"].mean()),
-            "feasible_sum_rate_mean": ok[HEADLINE].mean(),
-            "feasible_sum_rate_iqm": iqm(ok[HEADLINE]),
+            "feasible_sum_rate_mean": group[HEADLINE].mean(),
+            "feasible_sum_rate_iqm": iqm(group[HEADLINE]),
             "iqm_ci_low": low,
             "iqm_ci_high": high,
             "sum_rate_mean": ok["sum_rate"].mean(),

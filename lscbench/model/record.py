@@ -26,9 +26,9 @@ from lscbench.model.signal import sensing_snr, sum_rate, total_power
 
 def feasible_score(sum_rate, feasible):
     """The feasible sum-rate (harness §1): sum_rate where the episode meets every constraint, 0 where it does not
-    (a plan that breaks one has no value); NaN stays NaN (a failed episode). (...), bool (...) → (...)."""
-    sum_rate = np.asarray(sum_rate, dtype=float)
-    return np.where(np.isnan(sum_rate) | np.asarray(feasible, dtype=bool), sum_rate, 0.0)
+    (a plan that breaks one has no value), a failed episode included: it delivered no plan, so it is infeasible
+    and scores 0 rather than dropping out of its method's mean. (...), bool (...) → (...)."""
+    return np.where(np.asarray(feasible, dtype=bool), np.asarray(sum_rate, dtype=float), 0.0)
 
 
 def closest_approaches(positions: np.ndarray, altitude: float, target: np.ndarray) -> dict[str, np.ndarray]:
