@@ -228,7 +228,7 @@ def load_sweep(root: Path, base: Scenario) -> pd.DataFrame:
             continue
         owner = (unit["method"], unit["simulated_episodes"], unit["run"])
         if owner in owners:
-            raise ConfigError(f"--results: {owners[owner]} and {path.parent} both hold {unit['method']} run "
+            raise ConfigError(f"--root: {owners[owner]} and {path.parent} both hold {unit['method']} run "
                               f"{unit['run']} at {unit['simulated_episodes']} simulated episodes; remove the stale one")
         owners[owner] = path.parent
         episodes = pd.read_parquet(path.parent / "episodes.parquet")  # the sweep scores eval rows only
