@@ -13,6 +13,7 @@ import json
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,7 @@ from lscbench.env import BatchEnv, LSCEnv
 from lscbench.episodes import make_episodes
 from lscbench.harness.results import UNITS, machine
 from lscbench.model.scenario import ConfigError, Scenario
+from lscbench.profiles import PROFILES, get_profile
 
 
 def _best_time(fn, repeats: int) -> float:
@@ -422,7 +424,6 @@ def bench_train_apg(scenario: Scenario, method: str, profile: str) -> list[str]:
 
     from lscbench import methods
     from lscbench.methods.base import FitContext
-    from lscbench.profiles import get_profile
 
     torch.set_num_threads(1)
     p, learner = get_profile(profile), methods.get(method)
@@ -598,52 +599,68 @@ def main(argv: list[str] | None = None) -> int:
                         help="oracle: the folder whose stored units are read, at any depth")
     args = parser.parse_args(argv)
     try:
+        check_options(args)
         scenario = scenario_with_overrides(args.scenario, args.set)
+        return run_benchmark(args, scenario)
     except ConfigError as exc:
         return report_error(exc)
+
+
+# The counts a benchmark takes, each at least 1: without a repeat or a slot there is nothing to time.
+COUNTED_OPTIONS = ("repeats", "slots", "engine_slots", "sca_episodes", "train_episodes", "eval_episodes")
+
+
+def check_options(args) -> None:
+    """A one-line ``ConfigError`` naming the first option out of its range (harness §4), before any work."""
+    for name in COUNTED_OPTIONS:
+        if getattr(args, name) < 1:
+            raise ConfigError(f"--{name.replace('_', '-')}: must be an integer >= 1, got {getattr(args, name)}")
+    if args.profile not in PROFILES:
+        raise ConfigError(f"--profile: must be one of {', '.join(PROFILES)}, got {args.profile!r}")
+
+
+def run_benchmark(args, scenario: Scenario) -> int:
+    """Print the benchmark ``args.what`` names on ``scenario``; its exit status."""
     m = machine()
     print(f"machine: {m['cpu']}, {m['cpus']} CPUs, {m['platform']}, Python {m['python']}")
     print(f"scenario: {args.scenario} (N={scenario.n_antennas}, M={scenario.n_uavs}, T={scenario.n_slots})")
     if args.what == "solvers":
-        for line in bench_solvers(scenario, args.slots, args.sca_episodes):
-            print(line, flush=True)
-        return 0
-    if args.what == "engine":
-        for moved_m in (0.0, ENGINE_MOVED_M):
-            for line in bench_engine(scenario, args.engine_slots, moved_m):
-                print(line, flush=True)
-        for line in bench_gradient_check(scenario, args.engine_slots):
-            print(line, flush=True)
-        return 0
-    if args.what == "jobs":
-        for line in bench_jobs(scenario, args.eval_episodes):
-            print(line, flush=True)
-        return 0
-    if args.what == "oracle":
-        try:
-            lines = bench_oracle(args.results)
-        except ConfigError as error:
-            print(f"error: {error}", file=sys.stderr)
-            return 2
-        for line in lines:
-            print(line, flush=True)
-        return 0
-    if args.what == "train":
+        lines = bench_solvers(scenario, args.slots, args.sca_episodes)
+    elif args.what == "engine":
+        lines = engine_lines(scenario, args.engine_slots)
+    elif args.what == "jobs":
+        lines = bench_jobs(scenario, args.eval_episodes)
+    elif args.what == "oracle":
+        lines = bench_oracle(args.results)
+    elif args.what == "train":
         lines = (bench_train(scenario, (0, 3000), args.train_episodes, total=5000) if args.method == "deeplsc"
                  else bench_train_apg(scenario, args.method, args.profile))
-        for line in lines:
-            print(line, flush=True)
-        return 0
-    results = bench_env(scenario, args.repeats)
-    base = results["LSCEnv loop"]
-    for name, rate in results.items():
-        print(f"{name:<22} {rate:>12,.0f} slot-steps/s   {rate / base:8.1f}x LSCEnv")
-    if importlib.util.find_spec("stable_baselines3") is None:
-        print("SB3 PPO: not timed, it needs the optional extra 'rl' (pip install 'lscbench[rl]')")
-        return 0
-    for line in bench_sb3_ppo(scenario):
+    else:
+        lines = env_lines(scenario, args.repeats)
+    for line in lines:
         print(line, flush=True)
     return 0
+
+
+def engine_lines(scenario: Scenario, n_slots: int) -> Iterator[str]:
+    """``bench engine``'s lines, each part printed as it finishes: the engine against SDR/SCA on straight-flight
+    slots and on slots moved off them, then the multi-start gradient check."""
+    for moved_m in (0.0, ENGINE_MOVED_M):
+        yield from bench_engine(scenario, n_slots, moved_m)
+    yield from bench_gradient_check(scenario, n_slots)
+
+
+def env_lines(scenario: Scenario, repeats: int) -> Iterator[str]:
+    """``bench env``'s lines: each environment's slot-steps/s against the Gymnasium loop's, then SB3 PPO's
+    training through the vectorised env where the extra ``rl`` is installed."""
+    results = bench_env(scenario, repeats)
+    base = results["LSCEnv loop"]
+    for name, rate in results.items():
+        yield f"{name:<22} {rate:>12,.0f} slot-steps/s   {rate / base:8.1f}x LSCEnv"
+    if importlib.util.find_spec("stable_baselines3") is None:
+        yield "SB3 PPO: not timed, it needs the optional extra 'rl' (pip install 'lscbench[rl]')"
+        return
+    yield from bench_sb3_ppo(scenario)
 
 
 if __name__ == "__main__":

@@ -45,6 +45,18 @@ def test_a_folder_without_units_is_an_error_naming_it(tmp_path):
     assert bench.main(["oracle", "--results", str(tmp_path)]) == 2
 
 
+@pytest.mark.parametrize(("argv", "message"), [
+    (["env", "--repeats", "0"], "--repeats: must be an integer >= 1, got 0"),
+    (["jobs", "--eval-episodes", "0"], "--eval-episodes: must be an integer >= 1, got 0"),
+    (["engine", "--engine-slots", "-3"], "--engine-slots: must be an integer >= 1, got -3"),
+    (["train", "--method", "apg", "--profile", "huge"], "--profile: must be one of smoke, quick, paper, got 'huge'"),
+])
+def test_an_option_out_of_range_is_one_line_naming_it_before_any_work(argv, message, capsys):
+    assert bench.main(argv) == 2
+    out, err = capsys.readouterr()
+    assert err == f"error: {message}\n" and out == ""  # refused before the machine line, let alone a timing
+
+
 def test_the_gradient_check_reaches_single_uav_capacity_and_no_more():
     """``bench engine``'s independent check: with one UAV and no sensing weight the optimum is MRT at full power,
     log2(1 + P‖h‖²/σ²); the check must reach it (else it could not catch an engine that misses it) and never
