@@ -63,6 +63,8 @@ def main(argv: list[str] | None = None) -> int:
         scenario = scenario_with_overrides(args.scenario, args.set)
         if args.episodes < 1:
             raise ConfigError(f"--episodes: must be an integer >= 1, got {args.episodes}")
+        if args.seed < 0:
+            raise ConfigError(f"--seed: must be an integer >= 0, got {args.seed}")
     except ConfigError as exc:
         return report_error(exc)
     s = scenario

@@ -3,6 +3,9 @@
 import dataclasses
 import json
 import math
+import os
+import shutil
+from fractions import Fraction
 
 import numpy as np
 import pandas as pd
@@ -301,9 +304,10 @@ def test_conventional_noise_exploration_misses_missions():
 
 
 @SHARES_SMALL_SMOKE
-def test_smoke_training_curves_are_deterministic(tmp_path, small_smoke):
+def test_smoke_training_curves_are_deterministic(tmp_path, small_smoke, monkeypatch):
     """The session's small-smoke comparison ran in-process; the same learners in two worker processes (one torch
     thread each) must train and score exactly alike."""
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)  # --jobs 2 gives each worker cores // 2 threads: one, as here
     learners = ["deeplsc", "deeplsc-cer", "ac2"]
     comparison = dict(json.loads(SMALL_SMOKE_REFERENCE.read_text())["comparison"], methods=learners)
     out = tmp_path / "jobs2"
@@ -364,6 +368,19 @@ def test_saved_agents_load_and_act_identically(tmp_path, scheme):
         np.testing.assert_array_equal(h0, h1)
     with pytest.raises(ConfigError, match="agent"):
         load(tmp_path / "missing")
+    # A damaged save is refused in one line naming the folder: a field missing from config.json, and weights that
+    # hold an object weights_only refuses (torch explains that over many lines).
+    broken = tmp_path / "broken"
+    shutil.copytree(tmp_path / "a", broken)
+    meta = json.loads((broken / "config.json").read_text())
+    (broken / "config.json").write_text(json.dumps({k: v for k, v in meta.items() if k != "seed"}))
+    with pytest.raises(ConfigError, match=f"^agent: cannot read a saved agent at {broken}: missing 'seed'$"):
+        load(broken)
+    (broken / "config.json").write_text(json.dumps(meta))
+    torch.save({"actor": Fraction(1, 2)}, broken / "weights.pt")
+    with pytest.raises(ConfigError, match=f"^agent: cannot read a saved agent at {broken}: ") as refused:
+        load(broken)
+    assert "\n" not in str(refused.value)
 
 
 def test_agent_config_rejects_bad_values():

@@ -75,6 +75,7 @@ BAD_COMMANDS = [
     (["--executor", "dask"], "error: executor: must be one of local, ray"),
     (["--ray-address", "auto"], "error: ray_address: only with executor ray"),
     (["--device", "tpu"], "error: device: must be cpu, cuda or cuda:N"),
+    (["--device", "cuda:x"], "error: device: must be cpu, cuda or cuda:N (N an integer >= 0), got 'cuda:x'"),
     (["--no-such-flag"], "error: unrecognized arguments: --no-such-flag"),
 ]
 

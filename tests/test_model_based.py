@@ -4,6 +4,7 @@ import pytest
 
 from lscbench import Scenario, compare, make_episodes
 from lscbench.calibrate import calibrate
+from lscbench.calibrate import main as calibrate_main
 from lscbench.episodes import straight_flight_channels
 from lscbench.methods.base import FitContext
 from lscbench.methods.model_based import (
@@ -78,8 +79,13 @@ def test_zf_direct_senses_in_the_null_space_of_the_uavs():
     W = zf_share_beams(Hc, hs, s, 0.3)
     leak = np.abs(np.swapaxes(Hc, -1, -2) @ W[..., s.n_uavs:]) ** 2  # |h_m^T W_s|², watts at UAV m
     assert np.all(leak <= 1e-9 * s.noise_uav_w)  # a billionth of the noise: no interference at all
-    snr = sensing_snr(hs, W, s.noise_gbs_w, s.sensing_gain_lin)
-    assert np.all(snr > 0)
+    # the sensing beam carries its share of the budget and senses, and the SNR is linear in the share (the
+    # columns only scale), which fit_sensing_share relies on
+    np.testing.assert_allclose(np.sum(np.abs(W[..., s.n_uavs:]) ** 2, axis=(-2, -1)), 0.3 * s.p_max_w, rtol=1e-9)
+    snr = {share: sensing_snr(hs, zf_share_beams(Hc, hs, s, share), s.noise_gbs_w, s.sensing_gain_lin)
+           for share in (0.0, 0.3, 1.0)}
+    assert np.all(snr[1.0] > 0)
+    np.testing.assert_allclose(snr[0.3], 0.7 * snr[0.0] + 0.3 * snr[1.0], rtol=1e-9)
 
 
 def hovering_target_scenario() -> Scenario:
@@ -165,3 +171,9 @@ def test_calibration_classifies_the_presets():
     paper = calibrate(Scenario.preset("paper"), 2, progress=False)
     assert set(paper["classes"]) == {"infeasible"}
     assert np.all(paper["max_db"] < 1.0) and np.all(paper["leak_db"] < paper["max_db"])
+    # default binds (docs/system-model.md): rate-only beams miss Γ_min, beams that trade rate for it can meet it
+    default = Scenario.preset("default")
+    binding = calibrate(default, 2, progress=False)
+    assert set(binding["classes"]) == {"binding"}
+    assert np.all(binding["leak_db"] < default.snr_min) and np.all(binding["max_db"] >= default.snr_min)
+    assert calibrate_main(["--seed", "-1"]) == 2

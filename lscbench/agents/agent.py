@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import json
+import pickle
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -265,19 +266,24 @@ def load(path: str | Path, device: str = "cpu") -> Agent:
     try:
         meta = json.loads((path / "config.json").read_text())
         state = torch.load(path / "weights.pt", map_location=device, weights_only=True)
-    except (OSError, ValueError, RuntimeError) as exc:
-        raise ConfigError(f"agent: cannot read a saved agent at {path}: {exc}") from None
-    agent = Agent(Scenario.from_mapping(meta["scenario"]), AgentConfig.from_dict(meta["agent"]), meta["seed"], device)
-    agent.actor.load_state_dict(state["actor"])
-    if agent.critic is not None:
-        agent.critic.load_state_dict(state["critic"])
-    if agent.config.algorithm == "ac2":
-        with torch.no_grad():
-            agent.log_std.copy_(state["log_std"])
-    elif agent.config.algorithm == "ddpg":
-        agent.target_actor.load_state_dict(state["target_actor"])
-        agent.target_critic.load_state_dict(state["target_critic"])
-    agent.finished_episodes, agent.finished_slots = meta["finished_episodes"], meta["finished_slots"]
+        agent = Agent(Scenario.from_mapping(meta["scenario"]), AgentConfig.from_dict(meta["agent"]), meta["seed"],
+                      device)
+        agent.actor.load_state_dict(state["actor"])
+        if agent.critic is not None:
+            agent.critic.load_state_dict(state["critic"])
+        if agent.config.algorithm == "ac2":
+            with torch.no_grad():
+                agent.log_std.copy_(state["log_std"])
+        elif agent.config.algorithm == "ddpg":
+            agent.target_actor.load_state_dict(state["target_actor"])
+            agent.target_critic.load_state_dict(state["target_critic"])
+        agent.finished_episodes, agent.finished_slots = meta["finished_episodes"], meta["finished_slots"]
+    except (OSError, ValueError, RuntimeError, KeyError, TypeError, pickle.UnpicklingError) as exc:
+        # torch's messages run over several lines (a refused global explains weights_only at length)
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        if isinstance(exc, KeyError):
+            reason = f"missing {exc}"
+        raise ConfigError(f"agent: cannot read a saved agent at {path}: {reason}") from None
     return agent
 
 

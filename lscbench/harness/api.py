@@ -242,14 +242,19 @@ def sweep_scenarios(base: Scenario, sweeps: Mapping[str, Sequence[Any]]) -> list
 
 
 def check_device(device: str) -> None:
-    """Refuse a torch device that is not cpu, cuda or cuda:N, or CUDA where torch sees none."""
-    if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
-        raise ConfigError(f"device: must be cpu, cuda or cuda:N, got {device!r}")
+    """Refuse a torch device that is not cpu, cuda or cuda:N with N below the number of CUDA devices torch sees,
+    and CUDA where torch sees none."""
+    index = device.removeprefix("cuda:")
+    if device not in ("cpu", "cuda") and not (device.startswith("cuda:") and index.isdigit()):
+        raise ConfigError(f"device: must be cpu, cuda or cuda:N (N an integer >= 0), got {device!r}")
     if device != "cpu":
         import torch  # only when a device other than the CPU is asked for
 
         if not torch.cuda.is_available():
             raise ConfigError(f"device: {device} was asked for, but torch sees no CUDA device here; use cpu")
+        count = torch.cuda.device_count()
+        if device != "cuda" and int(index) >= count:
+            raise ConfigError(f"device: must be cpu, cuda or cuda:0 … cuda:{count - 1} here, got {device!r}")
 
 
 def check_pair(pair: Sequence[str], names: list[str]) -> tuple[str, str]:
