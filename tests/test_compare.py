@@ -158,10 +158,34 @@ def test_each_unit_records_the_torch_threads_of_the_process_that_trained_it(monk
     s = Scenario.preset("default").replace(n_uavs=2, n_slots=20, uav_speed=20.0)
     tiny = Profile("tiny", training_episodes=2, runs=2, fit_episodes=1)
     units = [Unit("ac2", run, s, 1, 0, tiny) for run in (0, 1)]
-    assert [r.machine["torch_threads"] for r in run_local(units, 2)] == [2, 2]
+    reported: dict[int, list[int]] = {}
+    progress = Progress(on_training=lambda unit, records: reported.setdefault(unit.run, []).extend(
+        r["episode"] for r in records))
+    assert [r.machine["torch_threads"] for r in run_local(units, 2, progress)] == [2, 2]
+    assert reported == {0: [0, 1], 1: [0, 1]}  # a worker's batched reports hold every record, in order
     import torch
 
     assert [r.machine["torch_threads"] for r in run_local(units, 1)] == [torch.get_num_threads()] * 2
+
+
+def test_a_worker_reports_its_training_records_in_batches_and_loses_none(monkeypatch):
+    from lscbench.harness import executors
+
+    clock = [0.0]
+    monkeypatch.setattr(executors.time, "monotonic", lambda: clock[0])
+    sent = []
+    reports = executors.TrainingReports("unit", type("Events", (), {"put": staticmethod(sent.append)})())
+    record = {"episode": 0, "sum_rate": 1.0, "sensing_snr_db": 2.0, "not shown": 3.0}
+    for episode in range(5):  # within REPORT_EVERY_S: held back
+        reports.add(dict(record, episode=episode))
+    assert sent == []
+    clock[0] += executors.REPORT_EVERY_S
+    reports.add(dict(record, episode=5))
+    reports.add(dict(record, episode=6))
+    reports.flush()  # the unit's end
+    assert [(unit, [r["episode"] for r in records]) for unit, records in sent] == [
+        ("unit", [0, 1, 2, 3, 4, 5]), ("unit", [6])]
+    assert all(set(r) == set(executors.TRAINING_FIELDS) for _, records in sent for r in records)
 
 
 def test_harness_scores_agree_with_the_environment():

@@ -277,21 +277,21 @@ def episode_blocks(size: int | None, n_episodes: int) -> list[tuple[int, int] | 
     return [(first, min(first + size, n_episodes)) for first in range(0, n_episodes, size)]
 
 
-def training_display(bar: tqdm) -> Callable[[Unit, dict], None]:
-    """A training callback that advances ``bar`` and shows the episode and the moving averages of sum_rate and
-    of the (linear) average SNR, in dB, of the unit that reported last."""
+def training_display(bar: tqdm) -> Callable[[Unit, list[dict]], None]:
+    """A training callback that advances ``bar`` by the records it is given and shows the last one's episode and
+    the moving averages of sum_rate and of the (linear) average SNR, in dB, of the unit that reported last."""
     windows: dict[str, tuple[deque, deque]] = {}
 
-    def on_training(unit: Unit, record: dict) -> None:
+    def on_training(unit: Unit, records: list[dict]) -> None:
         rates, snrs = windows.setdefault(unit.label, (deque(maxlen=MOVING_WINDOW), deque(maxlen=MOVING_WINDOW)))
-        rates.append(record["sum_rate"])
-        snrs.append(db_to_linear(record["sensing_snr_db"]))
+        rates.extend(record["sum_rate"] for record in records)
+        snrs.extend(db_to_linear(record["sensing_snr_db"]) for record in records)
         bar.set_postfix_str(
-            f"{unit.method}/run{unit.run} ep {record['episode'] + 1} sum_rate(ma) {np.mean(rates):.1f} "
+            f"{unit.method}/run{unit.run} ep {records[-1]['episode'] + 1} sum_rate(ma) {np.mean(rates):.1f} "
             f"snr(ma) {linear_to_db(np.mean(snrs)):.2f} dB",
             refresh=False,
         )
-        bar.update(1)
+        bar.update(len(records))
 
     return on_training
 

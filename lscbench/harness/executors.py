@@ -11,6 +11,7 @@ import multiprocessing as mp
 import os
 import queue
 import sys
+import time
 import traceback
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -25,10 +26,11 @@ from lscbench.model.scenario import ConfigError, Scenario
 
 @dataclass(frozen=True)
 class Progress:
-    """Callbacks of a run: after each eval episode, and with (unit, record) after each training episode."""
+    """Callbacks of a run: after each eval episode, and with (unit, records) for the training records a unit
+    reported since the last call (one at a time in-process; a worker's arrive in batches)."""
 
     on_episode: Callable[[], None] = lambda: None
-    on_training: Callable[[Unit, dict[str, Any]], None] = lambda unit, record: None
+    on_training: Callable[[Unit, list[dict[str, Any]]], None] = lambda unit, records: None
 
 
 def estimated_seconds(unit: Unit) -> float:
@@ -59,14 +61,39 @@ def longest_first(units: list[Unit]) -> list[Unit]:
 
 # The fields of a training record that travel to the progress display.
 TRAINING_FIELDS = ("episode", "sum_rate", "sensing_snr_db")
+REPORT_EVERY_S = 0.2
+"""How often a worker sends its training records to the progress display. One message per record cost the
+parent and the queue's manager about a fifth of a core at 300 training episodes/s (two SB3 learners at 300 000
+simulated episodes on 2 cores), taken from the workers."""
+
+
+class TrainingReports:
+    """A worker's training records, sent to ``events`` as one (unit, records) message every ``REPORT_EVERY_S``
+    seconds and when the unit ends."""
+
+    def __init__(self, unit: Unit, events) -> None:
+        self.unit, self.events = unit, events
+        self.pending: list[dict[str, Any]] = []
+        self.sent = time.monotonic()
+
+    def add(self, record: dict[str, Any]) -> None:
+        self.pending.append({k: record[k] for k in TRAINING_FIELDS})
+        if time.monotonic() - self.sent >= REPORT_EVERY_S:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.pending:
+            self.events.put((self.unit, self.pending))
+            self.pending = []
+        self.sent = time.monotonic()
 
 
 def _run_reporting(unit: Unit, events) -> UnitResult:
-    return run_unit(
-        unit,
-        on_episode=lambda: events.put(None),
-        on_training=lambda record: events.put((unit, {k: record[k] for k in TRAINING_FIELDS})),
-    )
+    training = TrainingReports(unit, events)
+    try:
+        return run_unit(unit, on_episode=lambda: events.put(None), on_training=training.add)
+    finally:
+        training.flush()
 
 
 # What a local worker would otherwise import on its first unit: on two cores each worker's own imports of these
@@ -111,7 +138,7 @@ def run_local(units: list[Unit], jobs: int, progress: Progress = Progress()) -> 
     """Yield each unit's result as it finishes, reporting progress through ``progress``."""
     if jobs == 1:
         for unit in units:
-            yield run_unit(unit, progress.on_episode, lambda record, unit=unit: progress.on_training(unit, record))
+            yield run_unit(unit, progress.on_episode, lambda record, unit=unit: progress.on_training(unit, [record]))
         return
     ctx = pool_context()
     workers = min(jobs, len(units))
