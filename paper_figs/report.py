@@ -61,6 +61,13 @@ def matches(column: pd.Series, value: str) -> pd.Series:
 
 def cell(tables: Tables, reference: str) -> float | str:
     """The one cell that ``profile/table[col=value, ...].column`` names."""
+    name, row, column = locate(tables, reference)
+    return tables[name].at[row, column]
+
+
+def locate(tables: Tables, reference: str) -> tuple[str, int, str]:
+    """Where the one cell that ``profile/table[col=value, ...].column`` names is: (table name, row label,
+    column); a ``ReportError`` unless the filters select exactly one row."""
     found = CELL.match(reference)
     if not found:
         raise ReportError(f"{{{{ {reference} }}}}: expected profile/table[column=value, ...].column")
@@ -73,10 +80,10 @@ def cell(tables: Tables, reference: str) -> float | str:
         keep &= matches(frame[column], value)
     if found["column"] not in frame:
         raise ReportError(f"{{{{ {reference} }}}}: no column {found['column']!r}")
-    values = frame.loc[keep, found["column"]]
-    if len(values) != 1:
-        raise ReportError(f"{{{{ {reference} }}}}: the filters select {len(values)} rows, not one")
-    return values.iloc[0]
+    rows = frame.index[keep]
+    if len(rows) != 1:
+        raise ReportError(f"{{{{ {reference} }}}}: the filters select {len(rows)} rows, not one")
+    return f"{found['profile']}/{found['table']}", rows[0], found["column"]
 
 
 def formatted(value, spec: str) -> str:

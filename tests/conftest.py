@@ -4,7 +4,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 # One intra-op thread per test process: the networks are tiny, and pytest -n 2 gives each core its own worker.
-# Set before torch loads; training is the same for any thread count (test_agents' determinism across --jobs).
+# Set before torch loads. A curve is reproducible for a given thread count, so the tests that hold --jobs 2 to
+# --jobs 1 report two cores, giving each worker this one thread too.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402

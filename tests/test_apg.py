@@ -132,7 +132,7 @@ def test_gradients_reach_every_actor_parameter_and_none_is_nan():
     (-training_return(played, s, agent.config.reward()).mean()).backward()
     for name, p in agent.actor.named_parameters():
         assert p.grad is not None and torch.isfinite(p.grad).all(), name
-    assert any(p.grad.abs().max() > 0 for p in agent.actor.parameters())
+        assert p.grad.abs().max() > 0, name  # in the graph is not enough: the return must depend on it
 
 
 def test_apg_beats_random_fivefold_on_a_small_scenario():

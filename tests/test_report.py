@@ -39,31 +39,43 @@ def test_the_template_types_no_measured_number():
     assert len(report.FIELD.findall(template)) > 60  # the report answers with numbers, all of them fields
 
 
-def bumped(text: str, start: int, end: int) -> str:
-    """``text`` with the number at [start, end) changed by one unit in its last digit."""
-    number = text[start:end]
-    last = int(number[-1])
-    return text[:start] + number[:-1] + str(last - 1 if last == 9 else last + 1) + text[end:]
+def paragraphs(text: str) -> list[str]:
+    """``text``'s blocks between blank lines (a rendered table is one block, as its field is)."""
+    return re.split(r"\n\s*\n", text.strip())
 
 
-def test_every_number_changed_by_one_in_its_last_digit_is_caught():
-    """Twenty numbers of the committed report, chosen at random, each changed by one unit in its last digit: the
-    byte comparison with the re-rendered report must catch every one, at the place it was made."""
-    text, fresh = COMMITTED.read_text(), rendered()
-    numbers = [m.span() for m in NUMBER.finditer(text)]
-    assert len(numbers) > 200
-    rng = np.random.default_rng(20261217)
-    for index in rng.choice(len(numbers), size=20, replace=False):
-        start, end = numbers[index]
-        changed = bumped(text, start, end)
-        assert changed != fresh
-        first = next(i for i, (a, b) in enumerate(zip(changed, fresh)) if a != b)
-        assert start <= first < end
+def cell_fields(template: str) -> list[str]:
+    """The distinct cell references of ``template``'s fields, in order."""
+    references = (m.group(1).partition("|")[0].strip() for m in report.FIELD.finditer(template))
+    return list(dict.fromkeys(r for r in references if report.CELL.match(r)))
+
+
+def test_a_changed_cell_changes_the_paragraphs_that_quote_it_and_no_other():
+    """Twenty cell fields of the template, chosen at random: set the cell each names to a value no table holds, and
+    the re-rendered report changes in every paragraph whose template quotes that reference, and elsewhere only
+    where a table or a computed value may read the same cell."""
+    template = report.TEMPLATE.read_text()
+    blocks = paragraphs(template)
+    before = paragraphs(rendered())
+    assert len(before) == len(blocks)  # rendering and refilling keep the paragraphs, so they pair up
+    derived = {i for i, block in enumerate(blocks) if re.search(r"\{\{\s*(table|value) ", block)}
+    fields = cell_fields(template)
+    assert len(fields) > 60
+    for reference in np.random.default_rng(20261221).choice(fields, size=20, replace=False):
+        tables = report.Tables(OUT)
+        name, row, column = report.locate(tables, reference)
+        frame = tables[name].astype({column: object})
+        frame.at[row, column] = 987654.25 if pd.api.types.is_numeric_dtype(tables[name][column]) else "CHANGED"
+        tables._cache[name] = frame
+        after = paragraphs(report.reflow(report.render(template, tables)))
+        changed = {i for i, (a, b) in enumerate(zip(before, after)) if a != b}
+        quoting = {i for i, block in enumerate(blocks) if reference in block}
+        assert quoting <= changed <= quoting | derived, reference
 
 
 def test_a_changed_table_cell_changes_the_report_where_it_is_quoted(tmp_path):
-    """A field reads the cell it names: change one cell of a committed table and the rendered report changes,
-    and only there."""
+    """A field reads the cell it names from the CSV files: change one cell of a committed table and the rendered
+    report changes in the paragraphs that quote it, and only there."""
     for profile in ("quick", "paper"):
         (tmp_path / profile).mkdir()
         for path in (OUT / profile).glob("*.csv"):
@@ -72,8 +84,10 @@ def test_a_changed_table_cell_changes_the_report_where_it_is_quoted(tmp_path):
     row = summary.index[summary["method"] == "sca (oracle)"][0]
     summary.loc[row, "feasible_sum_rate_mean"] = 123456.0
     summary.to_csv(tmp_path / "quick" / "summary_base_scenario.csv", index=False)
-    before, after = rendered(), report.render_report(tmp_path)
-    assert before != after and "123456.0" in after and "123456.0" not in before
+    before, after = paragraphs(rendered()), paragraphs(report.render_report(tmp_path))
+    changed = [b for a, b in zip(before, after) if a != b]
+    assert changed and all("123456.0" in block for block in changed)
+    assert not any("123456.0" in block for block in before)
 
 
 @pytest.mark.parametrize("field, message", [

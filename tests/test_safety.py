@@ -1,5 +1,7 @@
 """The safety layer (methods.md §9): it keeps D_min between the UAVs to the end, from the current positions alone."""
 
+import os
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -176,9 +178,10 @@ def test_a_replaced_heading_passes_no_gradient_and_a_kept_one_does():
     assert all(gradient(b, m) > 0 for b, m in np.argwhere(~replaced & ~info["straight"])[:5])
 
 
-def test_deeplsc_safe_trains_and_scores_alike_in_process_and_in_worker_processes(tmp_path):
+def test_deeplsc_safe_trains_and_scores_alike_in_process_and_in_worker_processes(tmp_path, monkeypatch):
     """A learner through the layer is deterministic for a given seed and --jobs (each worker one torch thread):
     the small-smoke scenario's deeplsc-safe, in-process and in a pool of two, gives the same curves and records."""
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)  # --jobs 2 gives each worker cores // 2 threads: one, as here
     tables = {}
     for jobs in (1, 2):
         out = tmp_path / f"jobs{jobs}"

@@ -27,10 +27,29 @@ def test_toml_round_trip_and_replace(tmp_path):
     assert parse_assignment("sensing_constraint=per_slot") == ("sensing_constraint", "per_slot")
 
 
+def nudged(value):
+    """A valid value near ``value`` of the same type: a count one larger, a number 1 % larger, a vector or box with
+    its first coordinate 1 m further, the other sensing rule, the other bool."""
+    if isinstance(value, bool):
+        return not value
+    if isinstance(value, int):
+        return value + 1
+    if isinstance(value, float):
+        return value * 1.01
+    if isinstance(value, str):
+        return {"average": "per_slot", "per_slot": "average"}[value]
+    return (nudged(value[0]) if isinstance(value[0], tuple) else value[0] + 1.0, *value[1:])
+
+
 def test_content_hash_tracks_every_field():
     base = Scenario.preset("default")
     assert base.content_hash() == Scenario.preset("default").content_hash()
-    assert base.replace(uav_speed=10.5).content_hash() != base.content_hash()
+    hashes = {base.content_hash()}
+    for field in dataclasses.fields(Scenario):
+        changed = base.replace(**{field.name: nudged(getattr(base, field.name))})
+        assert getattr(changed, field.name) != getattr(base, field.name)
+        hashes.add(changed.content_hash())
+    assert len(hashes) == 1 + len(dataclasses.fields(Scenario))  # every field, each change its own hash
 
 
 BAD = [
