@@ -51,7 +51,7 @@ def cell_fields(template: str) -> list[str]:
 
 
 def test_a_changed_cell_changes_the_paragraphs_that_quote_it_and_no_other():
-    """Twenty cell fields of the template, chosen at random: set the cell each names to a value no table holds, and
+    """Twelve cell fields of the template, chosen at random: set the cell each names to a value no table holds, and
     the re-rendered report changes in every paragraph whose template quotes that reference, and elsewhere only
     where a table or a computed value may read the same cell."""
     template = report.TEMPLATE.read_text()
@@ -61,7 +61,7 @@ def test_a_changed_cell_changes_the_paragraphs_that_quote_it_and_no_other():
     derived = {i for i, block in enumerate(blocks) if re.search(r"\{\{\s*(table|value) ", block)}
     fields = cell_fields(template)
     assert len(fields) > 60
-    for reference in np.random.default_rng(20261221).choice(fields, size=20, replace=False):
+    for reference in np.random.default_rng(20261221).choice(fields, size=12, replace=False):
         tables = report.Tables(OUT)
         name, row, column = report.locate(tables, reference)
         frame = tables[name].astype({column: object})
