@@ -13,7 +13,7 @@ from lscbench.cli import OneLineParser, parse_overrides, report_error, scenario_
 from lscbench.files import write_text
 from lscbench.harness.api import run
 from lscbench.harness.results import UNITS, write_csv
-from lscbench.harness.stats import HEADLINE, Bootstrap, scored_rows, to_markdown
+from lscbench.harness.stats import HEADLINE, Bootstrap, finished_rows, scored_rows, to_markdown
 from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.profiles import PROFILES, get_profile
 from paper_figs import claims, data, figures, report, tables
@@ -259,7 +259,7 @@ def experience_outputs(root: Path, base: Scenario, episodes: pd.DataFrame, out: 
         skipped.append(f"experience_sweep: no sweep units of the base scenario under {root / data.EXPERIENCE}")
         return []
     levels = {m: {"feasible": scored_rows(rows)[HEADLINE].mean(),
-                  "raw": scored_rows(rows, "sum_rate")["sum_rate"].mean()}
+                  "raw": finished_rows(rows)["sum_rate"].mean()}
               for m in (data.DIRECT, data.ORACLE) if len(rows := episodes[episodes["method"] == m])}
     experience = tables.experience_table(sweep, levels)
     written = figures.save(figures.experience_sweep(experience, levels), out / "experience_sweep")

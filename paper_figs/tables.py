@@ -10,7 +10,8 @@ import numpy as np
 import pandas as pd
 
 from lscbench.harness.stats import (
-    HEADLINE, MOVING_WINDOW, Bootstrap, normalised_score, probability_of_improvement, scored_rows, summary_table,
+    HEADLINE, MOVING_WINDOW, Bootstrap, finished_rows, normalised_score, probability_of_improvement, scored_rows,
+    summary_table,
 )
 from paper_figs.data import DIRECT, ORACLE, RANDOM, SWEEP, methods_present
 
@@ -74,7 +75,7 @@ def sensing_table(episodes: pd.DataFrame, curves: pd.DataFrame, snr_min_db: floa
     meets Γ_min and in what share of eval episodes each one did."""
     rows = []
     for method in methods_present(episodes):
-        group = episodes[(episodes["method"] == method) & (episodes["status"] == "ok")]
+        group = finished_rows(episodes[episodes["method"] == method])
         train = curves[curves["method"] == method]
         last = train[train["episode"] >= train["episode"].max() - MOVING_WINDOW + 1] if len(train) else train
         rows.append({
@@ -231,7 +232,7 @@ def decision_table(episodes: pd.DataFrame, train_s: dict[tuple[str, str], float]
     rows = []
     for method in methods_present(episodes):
         group = episodes[episodes["method"] == method]
-        finished = scored_rows(group, "sum_rate")
+        finished = finished_rows(group)
         runs = max(1, group["run"].nunique())
         scenario = group["scenario_hash"].iloc[0] if len(group) else ""
         rows.append({"method": method, "feasible_sum_rate_mean": group[HEADLINE].mean(),
@@ -256,7 +257,7 @@ def gap_terms(episodes: pd.DataFrame, slots: pd.DataFrame) -> pd.DataFrame:
     Returns one row per (scenario_hash, method, run, episode) of every method but the oracle, with n_uavs,
     n_slots, ``paired`` (both feasible; the terms are NaN elsewhere), ``feasible`` and ``oracle_feasible``, the
     rates, the bounds and the three terms (bps/Hz)."""
-    ok = episodes[episodes["status"] == "ok"]
+    ok = finished_rows(episodes)
     bounds = episode_bounds(slots)
     oracle = ok[ok["method"] == ORACLE].set_index(["scenario_hash", "episode"])
     rows = ok[ok["method"] != ORACLE]
@@ -349,7 +350,7 @@ def experience_table(sweep: pd.DataFrame, levels: dict[str, dict[str, float]]) -
     present = methods_present(sweep)
     for method in [m for m in SWEEP if m in present] + [m for m in present if m not in SWEEP]:
         for budget, group in sweep[sweep["method"] == method].groupby("budget"):
-            raw = scored_rows(group, "sum_rate")["sum_rate"].mean()
+            raw = finished_rows(group)["sum_rate"].mean()
             per_run = group.groupby("run")[HEADLINE].mean()
             mean = group[HEADLINE].mean()
             rows.append({"method": method, "budget": int(budget), "runs": len(per_run),

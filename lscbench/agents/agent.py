@@ -280,9 +280,7 @@ def load(path: str | Path, device: str = "cpu") -> Agent:
         agent.finished_episodes, agent.finished_slots = meta["finished_episodes"], meta["finished_slots"]
     except (OSError, ValueError, RuntimeError, KeyError, TypeError, pickle.UnpicklingError) as exc:
         # torch's messages run over several lines (a refused global explains weights_only at length)
-        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        if isinstance(exc, KeyError):
-            reason = f"missing {exc}"
+        reason = f"missing {exc}" if isinstance(exc, KeyError) else (str(exc).strip().splitlines() or [repr(exc)])[0]
         raise ConfigError(f"agent: cannot read a saved agent at {path}: {reason}") from None
     return agent
 

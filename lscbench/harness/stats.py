@@ -20,11 +20,17 @@ MOVING_WINDOW = 200
 paper's learning-curve metric."""
 
 
+def finished_rows(episodes: pd.DataFrame) -> pd.DataFrame:
+    """The rows of episodes.parquet whose method finished the episode (``status`` "ok"): the only ones with a
+    raw sum-rate, an SNR, distances or a decision time."""
+    return episodes[episodes["status"] == "ok"]
+
+
 def scored_rows(episodes: pd.DataFrame, metric: str = HEADLINE) -> pd.DataFrame:
     """The rows of episodes.parquet on which ``metric`` is defined: every row for the headline (a failed episode
     is infeasible and scores 0 there, harness §1, so failing cannot raise a method's mean), the finished ones
-    (``status`` "ok") for any other figure, which a failed episode does not have."""
-    return episodes if metric == HEADLINE else episodes[episodes["status"] == "ok"]
+    for any other figure, which a failed episode does not have."""
+    return episodes if metric == HEADLINE else finished_rows(episodes)
 
 
 @dataclass(frozen=True)
@@ -164,7 +170,7 @@ def summary_table(
     """
     rows = []
     for (scenario_hash, method), group in episodes.groupby(["scenario_hash", "method"], sort=False):
-        ok = group[group["status"] == "ok"]
+        ok = finished_rows(group)
         feasible = ok[ok["feasible"].astype(bool)]
         low, high = iqm_interval(group.pivot(index="run", columns="episode", values=HEADLINE).to_numpy(), boot)
         row = {name: group[name].iloc[0] for name in by}
