@@ -16,7 +16,6 @@ import argparse
 import dataclasses
 import importlib.util
 import multiprocessing
-import signal
 import sys
 import time
 from datetime import datetime, timezone
@@ -28,6 +27,7 @@ from lscbench.agents.config import SCHEMES, AgentConfig
 from lscbench.agents.tuned import transferred_scenarios, tuned_path, write_tuned
 from lscbench.cli import OneLineParser, report_error, scenario_with_overrides
 from lscbench.episodes import make_episodes
+from lscbench.harness.executors import sigterm_as_exit
 from lscbench.harness.results import git_commit
 from lscbench.model.scenario import ConfigError, Scenario
 
@@ -238,22 +238,17 @@ def run_workers(target, arguments: list[tuple]) -> None:
     """
     context = multiprocessing.get_context("spawn")
     workers = [context.Process(target=target, args=args) for args in arguments]
-    previous = signal.signal(signal.SIGTERM, _exit_on_signal)
     try:
-        for w in workers:
-            w.start()
-        for w in workers:
-            w.join()
+        with sigterm_as_exit():
+            for w in workers:
+                w.start()
+            for w in workers:
+                w.join()
     finally:
-        signal.signal(signal.SIGTERM, previous)
         for w in workers:
             if w.is_alive():
                 w.terminate()
                 w.join()
-
-
-def _exit_on_signal(signum: int, frame) -> None:
-    raise SystemExit(128 + signum)
 
 
 def report(study, trial) -> None:

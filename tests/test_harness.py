@@ -172,6 +172,56 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path, small_s
     assert learner["machine"]["torch_threads"] >= 1
 
 
+def live_processes() -> dict[int, int]:
+    """pid → parent pid of every process that has not ended (zombies left out), from Linux's /proc."""
+    parents = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            state, ppid = stat.read_text().rsplit(")", 1)[1].split()[:2]
+        except OSError:  # gone meanwhile
+            continue
+        if state != "Z":
+            parents[int(stat.parent.name)] = int(ppid)
+    return parents
+
+
+def live_descendants(pid: int) -> set[int]:
+    """The processes below ``pid`` (children, theirs, ...) that are running."""
+    parents = live_processes()
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the process table from /proc")
+def test_a_sigterm_to_compare_stops_its_workers(tmp_path):
+    """A plain ``kill PID`` of ``compare --jobs 2`` ended the parent alone: its fork server, the queue's manager
+    and both workers went on training (here, two learners at quick, minutes each)."""
+    args = ["--methods", "deeplsc,ac2", "--profile", "quick", "--episodes", "1", "--runs", "1", "--jobs", "2",
+            "--out", str(tmp_path / "out")]
+    parent = subprocess.Popen([sys.executable, "-m", "lscbench.compare", *args], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, start_new_session=True)
+    below: set[int] = set()
+    try:
+        deadline = time.monotonic() + 120
+        while len(below) < 5 and time.monotonic() < deadline:  # resource tracker, fork server, manager, 2 workers
+            time.sleep(0.2)
+            below = live_descendants(parent.pid)
+        assert len(below) >= 5, "the workers should have started"
+        parent.send_signal(signal.SIGTERM)
+        assert parent.wait(timeout=60) == 128 + signal.SIGTERM
+        deadline = time.monotonic() + 30
+        while below & live_processes().keys() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not below & live_processes().keys()
+    finally:
+        parent.kill()
+        for pid in below & live_processes().keys():  # left behind, they would train on beside the test run
+            os.kill(pid, signal.SIGKILL)
+
+
 def test_episode_blocks_cover_every_episode_once():
     assert api.episode_blocks(None, 16) == [None]
     assert api.episode_blocks(4, 4) == [None]

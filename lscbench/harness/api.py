@@ -28,7 +28,8 @@ from tqdm import tqdm
 
 from lscbench import methods
 from lscbench.harness.evaluate import Unit, UnitResult
-from lscbench.harness.executors import Progress, longest_first, ray_session, run_local, run_ray
+from lscbench.harness.executors import (Progress, longest_first, ray_session, run_local, run_ray,
+                                        sigterm_as_exit)
 from lscbench.harness.results import (
     TABLES,
     check_identical_episodes,
@@ -306,8 +307,9 @@ def execute(todo: list[Unit], comparison: Comparison, out: Path, executor: str, 
                               unit="ep", file=sys.stderr, disable=not progress) as bar:
         events = Progress(on_episode=lambda: bar.update(1), on_training=training_display(tbar))
         results: Iterator[UnitResult] = (run_ray(todo, events) if executor == "ray" else run_local(todo, jobs, events))
-        for result in results if todo else ():
-            write_unit(out, result)
+        with sigterm_as_exit(), contextlib.closing(results):  # closed on the way out, it stops its workers
+            for result in results if todo else ():
+                write_unit(out, result)
 
 
 def assemble(out: Path, units: list[Unit]) -> tuple[dict[str, pd.DataFrame], dict[tuple[str, str], float], dict,

@@ -10,7 +10,9 @@ import functools
 import multiprocessing as mp
 import os
 import queue
+import signal
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator
@@ -134,8 +136,41 @@ def _limit_threads(threads: int) -> None:
         sys.modules["torch"].set_num_threads(threads)
 
 
+@contextmanager
+def sigterm_as_exit() -> Iterator[None]:
+    """Within the block, a SIGTERM to this process (``kill PID``, a scheduler's time limit) raises
+    SystemExit(128 + SIGTERM) as Ctrl-C raises KeyboardInterrupt, so that the code stopping the workers runs. By
+    default it ended this process alone, and its local workers went on training for hours (Ray tasks stayed
+    queued). Off the main thread, where Python cannot set a handler, the default stays."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _exit_on_signal)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _exit_on_signal(signum: int, frame) -> None:
+    raise SystemExit(128 + signum)
+
+
+def stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Terminate the pool's worker processes, with the units they are running: what Python 3.14's
+    ``terminate_workers`` does, through the pool's process table before it. Shutting the pool down instead waits
+    for every running unit to finish."""
+    terminate = getattr(pool, "terminate_workers", None)
+    if terminate is not None:
+        terminate()
+        return
+    for process in list((pool._processes or {}).values()):
+        process.terminate()
+
+
 def run_local(units: list[Unit], jobs: int, progress: Progress = Progress()) -> Iterator[UnitResult]:
-    """Yield each unit's result as it finishes, reporting progress through ``progress``."""
+    """Yield each unit's result as it finishes, reporting progress through ``progress``. Stopped early (Ctrl-C, a
+    SIGTERM under ``sigterm_as_exit``, the caller closing the iterator), it terminates its workers."""
     if jobs == 1:
         for unit in units:
             yield run_unit(unit, progress.on_episode, lambda record, unit=unit: progress.on_training(unit, [record]))
@@ -153,15 +188,19 @@ def run_local(units: list[Unit], jobs: int, progress: Progress = Progress()) -> 
         events = manager.Queue()
         submitted = {pool.submit(_run_reporting, unit, events): unit for unit in units}
         pending = set(submitted)
-        while pending:
-            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+        try:
+            while pending:
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                _drain(events, progress)
+                for future in done:
+                    try:
+                        yield future.result()
+                    except Exception:  # the worker process died: record the unit as failed, keep the others
+                        yield crashed_unit(submitted[future], traceback.format_exc())
             _drain(events, progress)
-            for future in done:
-                try:
-                    yield future.result()
-                except Exception:  # the worker process died: record the unit as failed, keep the others
-                    yield crashed_unit(submitted[future], traceback.format_exc())
-        _drain(events, progress)
+        except BaseException:
+            stop_workers(pool)
+            raise
 
 
 @contextmanager
