@@ -69,8 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         directories = [Path(d) for d in args.results] or [
             root / c.name for c in data.PLAN if (root / c.name / UNITS).is_dir()]
         if not directories:
-            raise ConfigError(f"--results: no results under {root}; run with --run, or name folders with --results")
-        results = data.load_results(directories, data.plan_scenarios(base))
+            raise ConfigError(f"--root: no results under {root}; run with --run, or name folders with --results")
+        results = data.load_results(directories, data.plan_scenarios(base), "--results" if args.results else "--root")
         runs = runs_text(results, args.profile)
         recorded = data.select(results.slots, base)["episode"]
         if len(recorded) and args.episode not in set(recorded):

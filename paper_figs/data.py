@@ -115,7 +115,7 @@ def planned_methods(base: Scenario, plan: tuple[PlannedRun, ...] = PLAN) -> dict
     return {(s.n_uavs, s.n_slots): c.methods for s, c in plan_points(base, plan)}
 
 
-def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> StoredResults:
+def load_results(directories: list[Path], scenarios: dict[str, Scenario], source: str = "--results") -> StoredResults:
     """The finished units (``units/*/unit.json``, harness §3) of ``directories``, each a ``compare --out``
     folder, read straight from the unit folders, so that committed units are results without an assembly step.
 
@@ -123,7 +123,7 @@ def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Sto
     a unit of another scenario is left out. A unit stored in two folders counts once. A folder without finished
     units is an error naming it, and so are two units that play the same eval episodes of one (scenario, method,
     run), as a stale unit beside the one that replaced it under another key (a retuned ``deeplsc-tuned``): which
-    to keep is not for the reader to guess.
+    to keep is not for the reader to guess. ``source`` names, in those errors, where the folders came from.
     """
     frames: dict[str, list[pd.DataFrame]] = {name: [] for name in TABLES}
     train_s: dict[tuple[str, str], float] = {}
@@ -132,7 +132,7 @@ def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Sto
     for directory in map(Path, directories):
         records = sorted((directory / UNITS).glob("*/unit.json"))
         if not records:
-            raise ConfigError(f"--results: {directory} holds no finished units ({UNITS}/*/unit.json)")
+            raise ConfigError(f"{source}: {directory} holds no finished units ({UNITS}/*/unit.json)")
         known = dict(scenarios)
         if (directory / "meta.json").is_file():
             known.update(recorded_scenarios(directory))
@@ -142,7 +142,7 @@ def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Sto
             if scenario_hash not in known or path.parent.name in seen:
                 continue
             seen.add(path.parent.name)
-            _claim(played, record["unit"], path.parent)
+            _claim(played, record["unit"], path.parent, source)
             profiles.add(record["unit"]["profile"]["name"])
             train_s[(scenario_hash, method)] = train_s.get((scenario_hash, method), 0.0) + record["train_s"]
             columns = dict(known[scenario_hash].columns(), scenario_hash=scenario_hash)
@@ -154,14 +154,15 @@ def load_results(directories: list[Path], scenarios: dict[str, Scenario]) -> Sto
     return StoredResults(**tables, train_s=train_s, profiles=profiles)
 
 
-def _claim(played: dict[tuple[str, str, int], list[tuple[range, Path]]], unit: dict, folder: Path) -> None:
+def _claim(played: dict[tuple[str, str, int], list[tuple[range, Path]]], unit: dict, folder: Path,
+           source: str) -> None:
     """Record that the unit of ``unit.json``'s identity ``unit``, stored in ``folder``, plays its eval episodes;
     a ``ConfigError`` naming both folders where another unit already plays one of them."""
     episodes = range(*unit.get("block", (0, unit["n_episodes"])))
     owner = (unit["scenario_hash"], unit["method"], unit["run"])
     for other, where in played.setdefault(owner, []):
         if range(max(episodes.start, other.start), min(episodes.stop, other.stop)):
-            raise ConfigError(f"--results: {where} and {folder} both hold {unit['method']} run {unit['run']} on "
+            raise ConfigError(f"{source}: {where} and {folder} both hold {unit['method']} run {unit['run']} on "
                               f"scenario {unit['scenario_hash']}; remove the stale one")
     played[owner].append((episodes, folder))
 
@@ -210,7 +211,7 @@ def read_results(path: Path | str) -> tuple[StoredResults, dict[str, Scenario]]:
     for folder in folders:
         if (folder / "meta.json").is_file():
             scenarios.update(recorded_scenarios(folder))
-    results = load_results(folders, scenarios)
+    results = load_results(folders, scenarios, source="path")
     present = set(results.episodes["scenario_hash"])
     return results, {h: s for h, s in scenarios.items() if h in present}
 

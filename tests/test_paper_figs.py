@@ -157,6 +157,7 @@ def test_the_trajectory_figure_draws_the_recorded_positions(built, tmp_path, mon
     (["--uav", "2"], "--uav"),
     (["--episode", "99"], "--episode"),
     (["--results", "/nonexistent/folder"], "--results"),
+    (["--root", "/nonexistent/root"], "--root: no results under /nonexistent/root"),  # it said --results
     (["--set", "n_uavs=0"], "n_uavs"),
     (["--profile", "quick"], "--profile"),  # the fixture's results are smoke results
 ])
