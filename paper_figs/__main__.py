@@ -278,4 +278,9 @@ def trajectory_figure(slots: pd.DataFrame, base: Scenario, args, out: Path) -> l
 
 
 if __name__ == "__main__":
+    import matplotlib
+
+    # The command only writes files. Set here, not in figures.py: there it switched a notebook that imported
+    # paper_figs to Agg, and its figures stopped showing.
+    matplotlib.use("Agg")
     sys.exit(main())

@@ -7,18 +7,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")  # files only; no display is assumed
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-
-from lscbench.files import atomic_write  # noqa: E402
-from paper_figs.data import DIRECT, ORACLE, methods_present  # noqa: E402
-from lscbench.harness.stats import HEADLINE, scored_rows  # noqa: E402
-from paper_figs.tables import moving_average  # noqa: E402
+from lscbench.files import atomic_write
+from lscbench.harness.stats import HEADLINE, scored_rows
+from paper_figs.data import DIRECT, ORACLE, methods_present
+from paper_figs.tables import moving_average
 
 LABELS = {"deeplsc": "DeepLSC", "deeplsc-cne": "DeepLSC-CNE", "deeplsc-cer": "DeepLSC-CER",
           "deeplsc-w": "DeepLSC-w", "ac2": "AC2", "sca-direct": "SCA, direct flights", "sca": "SCA oracle",

@@ -222,18 +222,28 @@ def test_committed_notebooks_carry_no_outputs():
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
-def test_notebook_runs_top_to_bottom(built, tmp_path, path):
+def test_notebook_runs_top_to_bottom(built, tmp_path, path, monkeypatch):
     root, _ = built
+    if path.stem == "03_trajectories":
+        # Its figure draws inside a widget, which a kernel without a front end cannot render; drawn inline there,
+        # the notebook hung past the timeout in 2 of 4 runs here (never with Agg), so the kernel draws off-screen.
+        monkeypatch.setenv("MPLBACKEND", "Agg")
     notebook = nbformat.read(path, as_version=4)
     first = notebook.cells[0]
     assert first.cell_type == "code" and first.source.lstrip("# ").count("RESULTS =") >= 1
     results = tmp_path / "quickstart" if path.stem == "01_quickstart" else root if path.stem.startswith("06") \
         else root / "default"
     first.source = f"RESULTS = {str(results)!r}\nN_EPISODES = 2\nWINDOW = 5"
-    NotebookClient(notebook, timeout=900, kernel_name="python3",
+    NotebookClient(notebook, timeout=300, kernel_name="python3",
                    resources={"metadata": {"path": str(tmp_path)}}).execute()
     if path.stem == "01_quickstart":
         assert (results / "summary.md").is_file()
+    outputs = [output for cell in notebook.cells if cell.cell_type == "code" for output in cell.outputs]
+    shown = [o for o in outputs if "image/png" in o.get("data", {})]
+    if path.stem not in ("01_quickstart", "03_trajectories"):  # importing paper_figs once switched them to Agg
+        assert shown, "its figures must show inline"
+    texts = [o.get("text", "") + o.get("data", {}).get("text/plain", "") for o in outputs]
+    assert not [t for t in texts if "Empty DataFrame" in t or "nothing recorded" in t], "a table came out empty"
 
 
 def test_usage_errors_are_one_line(capsys):
