@@ -238,17 +238,17 @@ def run_workers(target, arguments: list[tuple]) -> None:
     """
     context = multiprocessing.get_context("spawn")
     workers = [context.Process(target=target, args=args) for args in arguments]
-    try:
-        with sigterm_as_exit():
+    with sigterm_as_exit():
+        try:
             for w in workers:
                 w.start()
             for w in workers:
                 w.join()
-    finally:
-        for w in workers:
-            if w.is_alive():
-                w.terminate()
-                w.join()
+        finally:
+            for w in workers:
+                if w.is_alive():
+                    w.terminate()
+                    w.join()
 
 
 def report(study, trial) -> None:

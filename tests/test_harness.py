@@ -1,5 +1,6 @@
 """The harness at scale: statistics, sweeps, resume after a kill, fault isolation, Ray, regression checks."""
 
+import contextlib
 import json
 import os
 import shutil
@@ -172,26 +173,16 @@ def test_resume_after_sigkill_gives_the_uninterrupted_episodes(tmp_path, small_s
     assert learner["machine"]["torch_threads"] >= 1
 
 
-def live_processes() -> dict[int, int]:
-    """pid → parent pid of every process that has not ended (zombies left out), from Linux's /proc."""
-    parents = {}
+def session_processes(session: int) -> set[int]:
+    """The processes of ``session`` that have not ended (zombies left out), from Linux's /proc."""
+    found = set()
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
-            state, ppid = stat.read_text().rsplit(")", 1)[1].split()[:2]
+            state, _, _, sid = stat.read_text().rsplit(")", 1)[1].split()[:4]
         except OSError:  # gone meanwhile
             continue
-        if state != "Z":
-            parents[int(stat.parent.name)] = int(ppid)
-    return parents
-
-
-def live_descendants(pid: int) -> set[int]:
-    """The processes below ``pid`` (children, theirs, ...) that are running."""
-    parents = live_processes()
-    found, frontier = set(), {pid}
-    while frontier:
-        frontier = {child for child, parent in parents.items() if parent in frontier} - found
-        found |= frontier
+        if state != "Z" and int(sid) == session:
+            found.add(int(stat.parent.name))
     return found
 
 
@@ -203,23 +194,22 @@ def test_a_sigterm_to_compare_stops_its_workers(tmp_path):
             "--out", str(tmp_path / "out")]
     parent = subprocess.Popen([sys.executable, "-m", "lscbench.compare", *args], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL, start_new_session=True)
-    below: set[int] = set()
     try:
         deadline = time.monotonic() + 120
-        while len(below) < 5 and time.monotonic() < deadline:  # resource tracker, fork server, manager, 2 workers
+        # The parent, its resource tracker, the fork server, the queue's manager and the 2 workers (Linux, 3.11+).
+        while len(session_processes(parent.pid)) < 6 and time.monotonic() < deadline:
             time.sleep(0.2)
-            below = live_descendants(parent.pid)
-        assert len(below) >= 5, "the workers should have started"
+        assert len(session_processes(parent.pid)) >= 6, "the workers should have started"
         parent.send_signal(signal.SIGTERM)
         assert parent.wait(timeout=60) == 128 + signal.SIGTERM
         deadline = time.monotonic() + 30
-        while below & live_processes().keys() and time.monotonic() < deadline:
+        while session_processes(parent.pid) and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert not below & live_processes().keys()
+        assert not session_processes(parent.pid)
     finally:
-        parent.kill()
-        for pid in below & live_processes().keys():  # left behind, they would train on beside the test run
-            os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(ProcessLookupError):  # left behind, they would train on beside the test run
+            os.killpg(parent.pid, signal.SIGKILL)
+        parent.wait()
 
 
 def test_episode_blocks_cover_every_episode_once():

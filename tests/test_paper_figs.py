@@ -228,6 +228,8 @@ def test_notebook_runs_top_to_bottom(built, tmp_path, path, monkeypatch):
         # Its figure draws inside a widget, which a kernel without a front end cannot render; drawn inline there,
         # the notebook hung past the timeout in 2 of 4 runs here (never with Agg), so the kernel draws off-screen.
         monkeypatch.setenv("MPLBACKEND", "Agg")
+    else:  # the kernel inherits the environment: an exported Agg would hide the figures this test looks for
+        monkeypatch.delenv("MPLBACKEND", raising=False)
     notebook = nbformat.read(path, as_version=4)
     first = notebook.cells[0]
     assert first.cell_type == "code" and first.source.lstrip("# ").count("RESULTS =") >= 1

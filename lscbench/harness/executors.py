@@ -141,11 +141,13 @@ def sigterm_as_exit() -> Iterator[None]:
     """Within the block, a SIGTERM to this process (``kill PID``, a scheduler's time limit) raises
     SystemExit(128 + SIGTERM) as Ctrl-C raises KeyboardInterrupt, so that the code stopping the workers runs. By
     default it ended this process alone, and its local workers went on training for hours (Ray tasks stayed
-    queued). Off the main thread, where Python cannot set a handler, the default stays."""
-    if threading.current_thread() is not threading.main_thread():
+    queued). Off the main thread, where Python cannot set a handler, the default stays; so does a SIGTERM that
+    this process ignores or that a handler outside Python holds."""
+    previous = signal.getsignal(signal.SIGTERM)
+    if threading.current_thread() is not threading.main_thread() or previous in (None, signal.SIG_IGN):
         yield
         return
-    previous = signal.signal(signal.SIGTERM, _exit_on_signal)
+    signal.signal(signal.SIGTERM, _exit_on_signal)
     try:
         yield
     finally:
@@ -153,6 +155,7 @@ def sigterm_as_exit() -> Iterator[None]:
 
 
 def _exit_on_signal(signum: int, frame) -> None:
+    signal.signal(signum, signal.SIG_IGN)  # a second one must not cut short the cleanup that the first started
     raise SystemExit(128 + signum)
 
 
@@ -186,9 +189,11 @@ def run_local(units: list[Unit], jobs: int, progress: Progress = Progress()) -> 
         max_workers=workers, mp_context=ctx, initializer=_limit_threads, initargs=(threads,)
     ) as pool:
         events = manager.Queue()
-        submitted = {pool.submit(_run_reporting, unit, events): unit for unit in units}
-        pending = set(submitted)
-        try:
+        submitted = {}
+        try:  # from the first submission: a pool left with queued units would wait for all of them on exit
+            for unit in units:
+                submitted[pool.submit(_run_reporting, unit, events)] = unit
+            pending = set(submitted)
             while pending:
                 done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
                 _drain(events, progress)
@@ -232,9 +237,12 @@ def run_ray(units: list[Unit], progress: Progress = Progress()) -> Iterator[Unit
 
     events = Queue()
     task = ray.remote(num_cpus=1, max_retries=0)(_run_ray_task)
-    submitted = {task.remote(unit, events): unit for unit in units}
-    pending = list(submitted)
-    try:
+    submitted, pending = {}, []
+    try:  # from the first submission, so that an interrupt while submitting cancels what went out
+        for unit in units:
+            ref = task.remote(unit, events)
+            submitted[ref] = unit
+            pending.append(ref)
         while pending:
             done, pending = ray.wait(pending, num_returns=1, timeout=0.2)
             _drain_ray(events, progress)
