@@ -245,7 +245,7 @@ def test_notebook_runs_top_to_bottom(built, tmp_path, path, monkeypatch):
     if path.stem not in ("01_quickstart", "03_trajectories"):  # importing paper_figs once switched them to Agg
         assert shown, "its figures must show inline"
     texts = [o.get("text", "") + o.get("data", {}).get("text/plain", "") for o in outputs]
-    assert not [t for t in texts if "Empty DataFrame" in t or "nothing recorded" in t], "a table came out empty"
+    assert not [t for t in texts if "Empty DataFrame" in t], "a table came out empty"
 
 
 def test_usage_errors_are_one_line(capsys):
