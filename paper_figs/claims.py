@@ -72,8 +72,9 @@ class Claim:
 
 
 def mean_rate(episodes: pd.DataFrame, method: str, metric: str = HEADLINE) -> float:
-    """Mean eval ``metric`` (the feasible sum-rate unless named) of ``method`` over its finished runs × episodes
-    (NaN if it has none); a failed episode scores 0 on the headline (``scored_rows``)."""
+    """Mean eval ``metric`` (the feasible sum-rate unless named) of ``method`` over its runs × episodes (NaN if
+    it has none): on the headline every episode, a failed one scoring 0; on any other metric the finished ones
+    (``scored_rows``)."""
     rows = scored_rows(episodes[episodes["method"] == method], metric)
     return float(rows[metric].mean()) if len(rows) else float("nan")
 

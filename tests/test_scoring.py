@@ -67,6 +67,11 @@ def test_stored_rows_without_the_new_columns_are_completed_as_new_records_are_sc
     for column in ("feasible_sum_rate", "min_uav_distance_m", "min_target_distance_m"):
         np.testing.assert_allclose(completed[column], fresh[column], rtol=1e-12)
     assert complete_episodes(fresh, pd.DataFrame(slots), s).equals(fresh)
+    # A unit whose episodes all failed stored no slots: its rows score 0 and have no distances, not a KeyError.
+    failed = stored.assign(sum_rate=np.nan, feasible=False, status="error")
+    completed = complete_episodes(failed, pd.DataFrame(), s)
+    assert (completed["feasible_sum_rate"] == 0).all()
+    assert completed[["min_uav_distance_m", "min_target_distance_m"]].isna().all().all()
 
 
 def summary_rows() -> pd.DataFrame:

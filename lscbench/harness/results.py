@@ -100,6 +100,8 @@ def complete_episodes(episodes: pd.DataFrame, slots: pd.DataFrame, scenario: Sce
     episodes = episodes.copy()
     if "feasible_sum_rate" not in episodes or episodes["feasible_sum_rate"].isna().any():
         episodes["feasible_sum_rate"] = feasible_score(episodes["sum_rate"], episodes["feasible"])
+    if "min_uav_distance_m" not in episodes and slots.empty:  # no episode flew a slot: nothing to measure
+        episodes["min_uav_distance_m"] = episodes["min_target_distance_m"] = float("nan")
     if "min_uav_distance_m" not in episodes:
         s = scenario
         ordered = slots.sort_values(["run", "episode", "slot"])

@@ -110,7 +110,8 @@ def probability_of_improvement(
     episodes: pd.DataFrame, x: str, y: str, metric: str = HEADLINE, boot: Bootstrap = Bootstrap()
 ) -> Improvement:
     """P(X > Y) as rliable defines it: per eval episode, the Mann–Whitney U of X's runs against Y's runs
-    divided by n_x·n_y (ties count one half), averaged over the episodes both methods finished.
+    divided by n_x·n_y (ties count one half), averaged over the eval episodes both methods have rows on
+    (``scored_rows``: on the headline every row, a failed episode scoring 0; on any other metric the finished ones).
 
     episodes: rows of episodes.parquet; the episodes of different scenarios are told apart by scenario_hash, so
     a sweep's probability averages over all its scenarios' episodes (select one scenario's rows for one). The
