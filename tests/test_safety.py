@@ -135,6 +135,39 @@ def test_a_uav_whose_home_lies_on_a_straight_path_waits_for_the_other_to_pass():
     np.testing.assert_array_equal(guarded.positions[:, :, 1], unguarded.positions[:, :, 1])  # UAV 1 flew straight
 
 
+def test_every_safe_variant_flies_under_the_straight_flight_rule():
+    """The layer keeps missions reachable through the rule; guarding a method that flies without it (deeplsc-cne)
+    missed the mission in every eval episode."""
+    from lscbench import methods
+
+    safe = [name for name in methods.names() if name.endswith("-safe")]
+    assert "deeplsc-safe" in safe and "deeplsc-cne-safe" not in safe
+    assert all(methods.get(name).straight_rule for name in safe)
+
+
+def test_a_proposal_that_is_the_plans_own_move_is_kept_and_not_counted_as_replaced():
+    """Proposing the layer's own plan, move by move, flies the plan and replaces nothing. The plan's next move is
+    one of the layer's candidates; where it won as that candidate, the proposal it equals was flagged as replaced
+    (and lost its gradient in the torch rollout)."""
+    s = Scenario.preset("default")
+    episodes = make_episodes(s, 16, seed=0, split="eval")
+    u, u_end = episodes.uav_start.copy(), episodes.uav_end
+    plan = start_plan(u, u_end, 0, s)
+    heading_moves = 0
+    for t in range(s.n_slots):
+        rule = must_fly_straight(u, u_end, t, s.n_slots, s.uav_speed)
+        proposal = np.where(plan.straight[:, 0], straight_heading(u, u_end), plan.headings[:, 0])
+        move = safe_headings(u, u_end, proposal, rule, t, s, plan)
+        own = ~plan.straight[:, 0] & ~rule  # the UAVs whose plan flies its proposed heading
+        assert not move.changed[own].any()
+        np.testing.assert_array_equal(move.headings[own], proposal[own])
+        heading_moves += int(own.sum())
+        u, _ = move_uavs(u, u_end, move.headings, move.straight, s.uav_speed)
+        np.testing.assert_array_equal(u[own], plan.path[:, 1][own])  # where the plan turns, it is flown as made
+        plan = move.plan
+    assert heading_moves > 0 and plan.safe.all()
+
+
 def test_the_torch_rollout_and_the_gymnasium_wrapper_agree_with_batch_env_step_for_step():
     s = crowded()
     agent = Agent(s, SCHEMES["apg"], 0)

@@ -5,7 +5,8 @@ A variant is its method with ``safety`` on: the harness plays its headings throu
 and a learner trains with the layer in its environment too (``AgentConfig.safety``; the Stable-Baselines3
 learners' env is wrapped in ``SafetyLayer``), so that it learns under what the layer will do. Methods that fly
 their own trajectories (``zf-direct``, ``sca-direct``) or plan whole episodes (the oracle) have no headings for
-the layer to guard, and no variant.
+the layer to guard, and no variant; nor does one that flies without the straight-flight rule (``deeplsc-cne``),
+through which the layer keeps missions reachable.
 """
 
 from __future__ import annotations
@@ -39,8 +40,11 @@ def safe_variant(method: type[CausalMethod]) -> type[CausalMethod]:
 
 
 def guarded_methods() -> list[type[CausalMethod]]:
-    """The registered causal methods that choose headings and are not already guarded."""
-    return [cls for cls in classes() if issubclass(cls, CausalMethod) and cls.chooses_headings and not cls.safety]
+    """The registered causal methods that choose headings under the straight-flight rule and are not already
+    guarded. The layer keeps missions reachable through the rule (``lscbench.model.safety``), so a method that
+    flies without it (``deeplsc-cne``) has no variant: guarded, it missed its mission in every episode."""
+    return [cls for cls in classes()
+            if issubclass(cls, CausalMethod) and cls.chooses_headings and cls.straight_rule and not cls.safety]
 
 
 for _method in guarded_methods():

@@ -320,7 +320,11 @@ def _choose_one_by_one(u, u_end, proposal, forced, plan: Completion, left: int, 
         straight[:, m] = cand_straight[pick, m, best]
         chosen[:, :, m] = completions[pick, :, best, m]
         following[:, m] = best == follow
-        changed[:, m] = (best != 0) & ~forced[:, m]  # candidate 0 is the proposal itself
+        # Candidate 0 is the proposal itself; the plan's next move, a candidate of its own, is the proposal's move
+        # to the bit where the proposal is that heading, and then it replaces nothing (and in the torch rollout the
+        # policy's heading keeps its gradient).
+        own = (best == 0) | ((headings[:, m] == proposal[:, m]) & ~straight[:, m])
+        changed[:, m] = ~own & ~forced[:, m]
     rest_straight = np.where(following[:, None], plan.straight[:, 1:], True)
     rest_headings = np.where(following[:, None], plan.headings[:, 1:], 0.0)
     after = Completion(rest_headings, rest_straight, chosen, keeps_apart(chosen, s.d_min))
