@@ -102,7 +102,7 @@ def complete_episodes(episodes: pd.DataFrame, slots: pd.DataFrame, scenario: Sce
         episodes["feasible_sum_rate"] = feasible_score(episodes["sum_rate"], episodes["feasible"])
     if "min_uav_distance_m" not in episodes and slots.empty:  # no episode flew a slot: nothing to measure
         episodes["min_uav_distance_m"] = episodes["min_target_distance_m"] = float("nan")
-    if "min_uav_distance_m" not in episodes:
+    elif "min_uav_distance_m" not in episodes:
         s = scenario
         ordered = slots.sort_values(["run", "episode", "slot"])
         played = ordered[["run", "episode"]].drop_duplicates().to_numpy()  # each with slots 0 … T
