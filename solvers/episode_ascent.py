@@ -27,7 +27,7 @@ import numpy as np
 
 from lscbench.model.channel import uav_channels
 from lscbench.model.constraints import closeness, collision_violations
-from lscbench.model.mobility import move_uavs, must_fly_straight, straight_heading
+from lscbench.model.mobility import must_fly_straight, next_positions, straight_heading
 from lscbench.model.scenario import Scenario
 from lscbench.model.signal import sum_rate
 from solvers.engine import refine_slots, solve_slots
@@ -75,7 +75,7 @@ def fly(headings: torch.Tensor, uav_start: torch.Tensor, uav_end: torch.Tensor, 
     path = [u]
     for t in range(s.n_slots):
         straight = must_fly_straight(u.detach(), uav_end, t, s.n_slots, s.uav_speed)
-        u, _ = move_uavs(u, uav_end, headings[:, t], straight, s.uav_speed)
+        u = next_positions(u, uav_end, headings[:, t], straight, s.uav_speed)
         path.append(u)
     return torch.stack(path, dim=1)
 

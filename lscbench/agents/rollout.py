@@ -16,7 +16,7 @@ from lscbench.encoding import Formulation, state_scale
 from lscbench.episodes import Episodes
 from lscbench.model.channel import channel_vector, uav_channels
 from lscbench.model.constraints import collision_surrogate
-from lscbench.model.mobility import move_uavs, must_fly_straight
+from lscbench.model.mobility import must_fly_straight, next_positions
 from lscbench.model.safety import safe_headings
 from lscbench.model.scenario import Scenario
 from lscbench.model.signal import sensing_snr, sum_rate
@@ -89,7 +89,7 @@ def rollout(
             headings = torch.where(replaced, torch.as_tensor(move.headings, dtype=headings.dtype, device=device),
                                    headings)
             straight = torch.as_tensor(move.straight, device=device)
-        u, _ = move_uavs(u, u_end, headings, straight, s.uav_speed)
+        u = next_positions(u, u_end, headings, straight, s.uav_speed)
         positions.append(u)
         Hcs.append(Hc)
         Ws.append(W)

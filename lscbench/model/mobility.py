@@ -63,18 +63,25 @@ def must_fly_straight(u, u_end, t: int, n_slots: int, speed: float):
     return slots_needed(u, u_end, speed) >= n_slots - t - 1
 
 
+def next_positions(u, u_end, heading, straight, speed: float):
+    """Every UAV's position after one slot: u, u_end (..., M, 2) m; heading (..., M) rad; straight bool (..., M),
+    true where the UAV flies straight → (..., M, 2) m. On torch, a UAV that flies straight passes no gradient
+    to its policy heading. For the callers that need no flown headings (rollouts, the ascent, the safety
+    layer's searches), which ``move_uavs`` adds at the cost of an atan2 and a wrap per call."""
+    xp = namespace(u, u_end, heading, straight)
+    straight = xp.astype(xp.asarray(straight), xp.bool)
+    return xp.where(straight[..., None], straight_step(u, u_end, speed), heading_step(u, heading, speed))
+
+
 def move_uavs(u, u_end, heading, straight, speed: float):
     """Move every UAV by one slot.
 
     u, u_end: (..., M, 2) m; heading: (..., M) rad; straight: bool (..., M), true where the UAV flies straight.
-    Returns the new positions (..., M, 2) and the headings actually flown (..., M), wrapped to (−π, π].
-    On torch, a UAV that flies straight passes no gradient to its policy heading.
+    Returns the new positions (``next_positions``) and the headings actually flown (..., M), wrapped to (−π, π].
     """
     xp = namespace(u, u_end, heading, straight)
-    straight = xp.astype(xp.asarray(straight), xp.bool)
-    new_u = xp.where(straight[..., None], straight_step(u, u_end, speed), heading_step(u, heading, speed))
-    flown = xp.where(straight, straight_heading(u, u_end), wrap_angle(heading))
-    return new_u, flown
+    flown = xp.where(xp.astype(xp.asarray(straight), xp.bool), straight_heading(u, u_end), wrap_angle(heading))
+    return next_positions(u, u_end, heading, straight, speed), flown
 
 
 def wrap_angle(a):

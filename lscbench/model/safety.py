@@ -49,7 +49,7 @@ import numpy as np
 
 from lscbench.model.constraints import uav_pair_violations
 from lscbench.model.mobility import (
-    move_uavs, must_fly_straight, straight_flight_path, straight_heading, wrap_angle,
+    must_fly_straight, next_positions, straight_flight_path, straight_heading, wrap_angle,
 )
 from lscbench.model.scenario import Scenario
 
@@ -144,7 +144,7 @@ def safe_headings(u: np.ndarray, u_end: np.ndarray, proposal: np.ndarray, rule_s
         plan = _replan(u, u_end, t, s, plan)
     proposal = np.asarray(proposal, dtype=float)
     headings, straight = proposal.copy(), np.asarray(rule_straight, dtype=bool).copy()
-    nxt, _ = move_uavs(u, u_end, headings, straight, s.uav_speed)
+    nxt = next_positions(u, u_end, headings, straight, s.uav_speed)
     kept = straight_plan(nxt, u_end, left, s)
     rows = np.flatnonzero(~kept.safe)
     changed = np.zeros(proposal.shape, dtype=bool)
@@ -246,7 +246,7 @@ def _fly_options(u, u_end, t: int, flags, angles, scenario: Scenario) -> tuple[n
     path, straight = [position], []
     for k in range(flags.shape[1]):
         fly_straight = flags[:, k] | must_fly_straight(position, end, t + k, s.n_slots, s.uav_speed)
-        position, _ = move_uavs(position, end, angles[:, k], fly_straight, s.uav_speed)
+        position = next_positions(position, end, angles[:, k], fly_straight, s.uav_speed)
         path.append(position)
         straight.append(fly_straight)
     return np.stack(path, axis=2), np.stack(straight, axis=-1)
@@ -267,7 +267,7 @@ def _candidate_completions(u, u_end, proposal, left: int, scenario: Scenario):
     headings = np.concatenate([proposal[..., None] + offsets, home[..., None]], axis=-1)
     straight = np.zeros(headings.shape, dtype=bool)
     straight[..., -1] = True
-    nxt, _ = move_uavs(u[:, :, None], u_end[:, :, None], headings, straight, s.uav_speed)  # (b, M, C, 2)
+    nxt = next_positions(u[:, :, None], u_end[:, :, None], headings, straight, s.uav_speed)  # (b, M, C, 2)
     completions = straight_flight_path(nxt, np.broadcast_to(u_end[:, :, None], nxt.shape), left, s.uav_speed)
     return headings, straight, completions
 
