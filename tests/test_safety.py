@@ -135,6 +135,41 @@ def test_a_uav_whose_home_lies_on_a_straight_path_waits_for_the_other_to_pass():
     np.testing.assert_array_equal(guarded.positions[:, :, 1], unguarded.positions[:, :, 1])  # UAV 1 flew straight
 
 
+def witness_flights(s: Scenario, episodes, tries: int, rng: np.random.Generator):
+    """For each episode, the first of ``tries`` random flights under the rule (headings scattered around the
+    straight ones) that keeps every pair of UAVs apart: → the episodes that have one, and its headings (E, T, M)."""
+    found, headings = [], []
+    for b in range(len(episodes)):
+        start, end = episodes.uav_start[b], episodes.uav_end[b]
+        proposal = straight_heading(start, end) + rng.normal(0.0, 1.0, (tries, s.n_slots, s.n_uavs))
+        u, path = np.broadcast_to(start, (tries,) + start.shape), [start[None]]
+        for t in range(s.n_slots):
+            u, _ = move_uavs(u, end, proposal[:, t], must_fly_straight(u, end, t, s.n_slots, s.uav_speed),
+                             s.uav_speed)
+            path.append(u)
+        apart = np.flatnonzero(pairs_apart_along(np.stack(np.broadcast_arrays(*path), axis=1), s))
+        if len(apart):
+            found.append(b)
+            headings.append(proposal[apart[0]])
+    return np.array(found), np.array(headings)
+
+
+def test_a_proposed_flight_that_keeps_every_pair_apart_stays_apart_through_the_layer():
+    """The layer must never turn a collision-free flight into a colliding one, also where the straight flights
+    collide and the layer plans from a search. Five UAVs start in a 25 m box and end in the next one."""
+    s = Scenario.preset("default").replace(n_uavs=5, n_slots=9, uav_speed=10.0, uav_start_box=((0.0, 25.0),
+                                           (0.0, 25.0)), uav_end_box=((30.0, 55.0), (0.0, 25.0)))
+    episodes = make_episodes(s, 24, seed=0, split="eval")
+    found, witness = witness_flights(s, episodes, 3000, np.random.default_rng(0))
+    assert len(found) >= 12
+    witnessed = episodes.select(found)
+    assert (~straight_home_keeps_apart(witnessed.uav_start, witnessed.uav_end, s.n_slots, s)).sum() >= 6
+    for safety in (False, True):
+        env = play(s, witnessed, lambda t: witness[:, t], safety=safety)
+        assert pairs_apart_along(env.positions, s).all()
+        np.testing.assert_allclose(env.positions[:, -1], witnessed.uav_end, atol=1e-9)
+
+
 def test_every_safe_variant_flies_under_the_straight_flight_rule():
     """The layer keeps missions reachable through the rule; guarding a method that flies without it (deeplsc-cne)
     missed the mission in every eval episode."""
