@@ -203,6 +203,27 @@ def test_a_proposal_that_is_the_plans_own_move_is_kept_and_not_counted_as_replac
     assert heading_moves > 0 and plan.safe.all()
 
 
+def test_a_proposal_a_little_off_the_plan_is_mostly_kept_and_every_pair_stays_apart():
+    """Proposals 0.02 rad off the plan's moves: their straight completions often lose D_min, while the plan's
+    later moves flown from where they lead seldom do, so the layer keeps most of them."""
+    s = Scenario.preset("default")
+    episodes = make_episodes(s, 16, seed=0, split="eval")
+    u, u_end = episodes.uav_start.copy(), episodes.uav_end
+    plan = start_plan(u, u_end, 0, s)
+    path, free, replaced = [u], 0, 0
+    for t in range(s.n_slots):
+        rule = must_fly_straight(u, u_end, t, s.n_slots, s.uav_speed)
+        proposal = np.where(plan.straight[:, 0], straight_heading(u, u_end), plan.headings[:, 0]) + 0.02
+        move = safe_headings(u, u_end, proposal, rule, t, s, plan)
+        free, replaced = free + int((~rule).sum()), replaced + int(move.changed.sum())
+        u, _ = move_uavs(u, u_end, move.headings, move.straight, s.uav_speed)
+        path.append(u)
+        plan = move.plan
+    assert pairs_apart_along(np.stack(path, axis=1), s).all()
+    np.testing.assert_allclose(u, u_end, atol=1e-9)
+    assert replaced <= 0.05 * free, (replaced, free)
+
+
 def test_the_torch_rollout_and_the_gymnasium_wrapper_agree_with_batch_env_step_for_step():
     s = crowded()
     agent = Agent(s, SCHEMES["apg"], 0)

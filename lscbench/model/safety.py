@@ -7,9 +7,12 @@ D_min apart along it; then a collision-free completion exists. Each slot, given 
 1. keeps the proposal where flying straight home after it keeps every pair apart, and that straight flight
    becomes the plan;
 2. otherwise chooses the UAVs' moves one after the other, in index order: UAV m takes, among its proposal, 16
-   headings evenly spaced from it and its straight move, each followed by the straight flight home, and its next
-   move in the plan, followed by the rest of the plan, the one nearest its proposal such that the UAVs already
-   decided, UAV m, and the UAVs after it following the plan keep every pair apart. Following the plan is always
+   headings evenly spaced from it and its straight move, each followed by the straight flight home, its next
+   move in the plan, followed by the rest of the plan, and its proposal followed by the plan's later moves (flown
+   from where the proposal leads), the one nearest its proposal such that the UAVs already decided, UAV m, and
+   the UAVs after it following the plan keep every pair apart. The last keeps a proposal a little off the plan
+   where its straight completion would not keep apart: proposals 0.02 rad off the plan's moves on the 16 `quick`
+   eval episodes lost 52 of 2560 moves, 186 without it. Following the plan is always
    such a choice, so from a safe plan the layer always finds a move, and the plan it leaves (the chosen
    completions) is safe again: every pair stays apart to the end, the UAVs that the rule has taken over and
    that can no longer turn included, where a check of the next slot alone lets two such UAVs meet;
@@ -285,6 +288,23 @@ def _candidate_losses(mine, others, d_min: float) -> tuple[np.ndarray, np.ndarra
     return now, np.sum(intrusion, axis=(1, 3))
 
 
+def _proposal_then_plan(u, u_end, proposal, plan: Completion, left: int, scenario: Scenario):
+    """Every UAV's proposed move, then its plan's moves from slot t+2 on, flown under the rule from where the
+    proposal leads: u, u_end (b, M, 2) m, proposal (b, M) rad → positions (b, K+1, M, 2) m at slots t+1 … T and
+    straight (b, K, M) bool, the later moves flown straight. A proposal a little off the plan's move then keeps
+    a completion near the plan's, where its straight completion may not keep apart."""
+    s = scenario
+    t = s.n_slots - 1 - left
+    position = next_positions(u, u_end, proposal, np.zeros(proposal.shape, dtype=bool), s.uav_speed)
+    path, straight = [position], []
+    for k in range(1, left + 1):
+        fly_straight = plan.straight[:, k] | must_fly_straight(position, u_end, t + k, s.n_slots, s.uav_speed)
+        position = next_positions(position, u_end, plan.headings[:, k], fly_straight, s.uav_speed)
+        path.append(position)
+        straight.append(fly_straight)
+    return np.stack(path, axis=1), (np.stack(straight, axis=1) if straight else plan.straight[:, 1:].copy())
+
+
 def _choose_one_by_one(u, u_end, proposal, forced, plan: Completion, left: int, scenario: Scenario):
     """Steps 2 and 3 of the module docstring for b episodes, from their plan at slot t: → headings, straight,
     changed (b, M) and the plan from slot t+1."""
@@ -292,15 +312,22 @@ def _choose_one_by_one(u, u_end, proposal, forced, plan: Completion, left: int, 
     b, m_count = proposal.shape
     cand_heading, cand_straight, completions = _candidate_completions(u, u_end, proposal, left, s)
     home = cand_heading[..., -1]
-    # The plan's next move is the last candidate, its rest the completion.
+    # The plan's next move is the second to last candidate, its rest the completion.
     cand_heading = np.concatenate([cand_heading, np.where(plan.straight[:, 0], home, plan.headings[:, 0])[..., None]],
                                   axis=-1)
     cand_straight = np.concatenate([cand_straight, plan.straight[:, 0, :, None]], axis=-1)
-    completions = np.concatenate([np.moveaxis(completions, 1, -2), plan.path[:, 1:, None]], axis=2)  # (b, K+1, C, M, 2)
-    follow = cand_heading.shape[-1] - 1
+    # After it, the proposal followed by the plan's later moves, flown from where the proposal leads.
+    resumed, resumed_straight = _proposal_then_plan(u, u_end, proposal, plan, left, s)
+    cand_heading = np.concatenate([cand_heading, proposal[..., None]], axis=-1)
+    cand_straight = np.concatenate([cand_straight, np.zeros(proposal.shape + (1,), dtype=bool)], axis=-1)
+    completions = np.concatenate([np.moveaxis(completions, 1, -2), plan.path[:, 1:, None], resumed[:, :, None]],
+                                 axis=2)  # (b, K+1, C, M, 2)
+    follow = cand_heading.shape[-1] - 2
+    resume = follow + 1
     headings, straight = proposal.copy(), plan.straight[:, 0].copy()  # the UAVs not yet decided follow the plan
     chosen = plan.path[:, 1:].copy()  # (b, K+1, M, 2)
     following = np.ones(forced.shape, dtype=bool)
+    resuming = np.zeros(forced.shape, dtype=bool)
     changed = np.zeros(forced.shape, dtype=bool)
     pick = np.arange(b)
     for m in range(m_count):
@@ -320,12 +347,14 @@ def _choose_one_by_one(u, u_end, proposal, forced, plan: Completion, left: int, 
         straight[:, m] = cand_straight[pick, m, best]
         chosen[:, :, m] = completions[pick, :, best, m]
         following[:, m] = best == follow
-        # Candidate 0 is the proposal itself; the plan's next move, a candidate of its own, is the proposal's move
-        # to the bit where the proposal is that heading, and then it replaces nothing (and in the torch rollout the
-        # policy's heading keeps its gradient).
-        own = (best == 0) | ((headings[:, m] == proposal[:, m]) & ~straight[:, m])
+        resuming[:, m] = best == resume
+        # Candidates 0 and ``resume`` are the proposal itself; the plan's next move, a candidate of its own, is the
+        # proposal's move to the bit where the proposal is that heading, and then it replaces nothing (and in the
+        # torch rollout the policy's heading keeps its gradient).
+        own = (best == 0) | (best == resume) | ((headings[:, m] == proposal[:, m]) & ~straight[:, m])
         changed[:, m] = ~own & ~forced[:, m]
-    rest_straight = np.where(following[:, None], plan.straight[:, 1:], True)
-    rest_headings = np.where(following[:, None], plan.headings[:, 1:], 0.0)
+    rest_straight = np.where(following[:, None], plan.straight[:, 1:],
+                             np.where(resuming[:, None], resumed_straight, True))
+    rest_headings = np.where(following[:, None] | resuming[:, None], plan.headings[:, 1:], 0.0)
     after = Completion(rest_headings, rest_straight, chosen, keeps_apart(chosen, s.d_min))
     return np.where(straight, home, headings), straight, changed, after
