@@ -1,5 +1,6 @@
 """The safety layer (methods.md §9): it keeps D_min between the UAVs to the end, from the current positions alone."""
 
+import itertools
 import os
 
 import numpy as np
@@ -135,35 +136,55 @@ def test_a_uav_whose_home_lies_on_a_straight_path_waits_for_the_other_to_pass():
     np.testing.assert_array_equal(guarded.positions[:, :, 1], unguarded.positions[:, :, 1])  # UAV 1 flew straight
 
 
-def witness_flights(s: Scenario, episodes, tries: int, rng: np.random.Generator):
-    """For each episode, the first of ``tries`` random flights under the rule (headings scattered around the
-    straight ones) that keeps every pair of UAVs apart: → the episodes that have one, and its headings (E, T, M)."""
+def witness_flights(s: Scenario, episodes, rng: np.random.Generator, samples: int = 4000, orders: int = 8):
+    """For each episode, a flight under the rule that keeps every pair of UAVs apart, if random search finds one:
+    UAV by UAV (in up to ``orders`` orders), the first of ``samples`` random flights that keeps clear of the UAVs
+    already fixed, each slot either straight home or a heading scattered around a random one. → the episodes that
+    have one, and its headings (E, T, M)."""
     found, headings = [], []
     for b in range(len(episodes)):
         start, end = episodes.uav_start[b], episodes.uav_end[b]
-        proposal = straight_heading(start, end) + rng.normal(0.0, 1.0, (tries, s.n_slots, s.n_uavs))
-        u, path = np.broadcast_to(start, (tries,) + start.shape), [start[None]]
-        for t in range(s.n_slots):
-            u, _ = move_uavs(u, end, proposal[:, t], must_fly_straight(u, end, t, s.n_slots, s.uav_speed),
-                             s.uav_speed)
-            path.append(u)
-        apart = np.flatnonzero(pairs_apart_along(np.stack(np.broadcast_arrays(*path), axis=1), s))
-        if len(apart):
-            found.append(b)
-            headings.append(proposal[apart[0]])
+        for order in itertools.islice(itertools.permutations(range(s.n_uavs)), orders):
+            fixed = {}
+            for m in order:
+                u, path, proposal = np.broadcast_to(start[m], (samples, 2)), [], []
+                home_share = rng.uniform(0, 1, samples)
+                course, wiggle = rng.uniform(-np.pi, np.pi, samples), rng.uniform(0, 1.5, samples)
+                for t in range(s.n_slots):
+                    home = rng.uniform(0, 1, samples) < home_share
+                    heading = np.where(home, straight_heading(u, end[m]), course + wiggle * rng.normal(0, 1, samples))
+                    proposal.append(heading)
+                    u, _ = move_uavs(u, end[m], heading, must_fly_straight(u, end[m], t, s.n_slots, s.uav_speed),
+                                     s.uav_speed)
+                    path.append(u)
+                path = np.stack([np.broadcast_to(start[m], (samples, 2))] + path, axis=1)  # (samples, T+1, 2)
+                clear = np.ones(samples, dtype=bool)
+                for other, _ in fixed.values():
+                    clear &= np.all(np.sum((path - other) ** 2, axis=-1) >= s.d_min**2, axis=-1)
+                if not clear.any():
+                    break
+                first = np.flatnonzero(clear)[0]
+                fixed[m] = (path[first], np.stack(proposal, axis=1)[first])
+            else:
+                found.append(b)
+                headings.append(np.stack([fixed[m][1] for m in range(s.n_uavs)], axis=-1))
+                break
     return np.array(found), np.array(headings)
 
 
-def test_a_proposed_flight_that_keeps_every_pair_apart_stays_apart_through_the_layer():
-    """The layer must never turn a collision-free flight into a colliding one, also where the straight flights
-    collide and the layer plans from a search. Five UAVs start in a 25 m box and end in the next one."""
-    s = Scenario.preset("default").replace(n_uavs=5, n_slots=9, uav_speed=10.0, uav_start_box=((0.0, 25.0),
-                                           (0.0, 25.0)), uav_end_box=((30.0, 55.0), (0.0, 25.0)))
+def test_a_flight_that_keeps_every_pair_apart_stays_apart_through_the_layer_where_its_search_failed():
+    """The layer must never turn a collision-free flight into a colliding one. Five UAVs start in a 35 m box and
+    end in one 80 m east; from the start of 4 of these 24 episodes the search finds no safe plan, and random search
+    finds a collision-free flight for 3 of them. Holding no safe plan, the layer searched again only from the
+    current positions each slot and, steering by intrusion, flew one of the 3 into a collision; a plan searched
+    from where the proposal leads keeps it."""
+    s = Scenario.preset("default").replace(n_uavs=5, n_slots=13, uav_speed=10.0, uav_start_box=((0.0, 35.0),
+                                           (0.0, 35.0)), uav_end_box=((80.0, 115.0), (0.0, 35.0)))
     episodes = make_episodes(s, 24, seed=0, split="eval")
-    found, witness = witness_flights(s, episodes, 3000, np.random.default_rng(0))
-    assert len(found) >= 12
-    witnessed = episodes.select(found)
-    assert (~straight_home_keeps_apart(witnessed.uav_start, witnessed.uav_end, s.n_slots, s)).sum() >= 6
+    hard = episodes.select(np.flatnonzero(~start_plan(episodes.uav_start, episodes.uav_end, 0, s).safe))
+    found, witness = witness_flights(s, hard, np.random.default_rng(0), samples=2000)
+    assert len(found) >= 3
+    witnessed = hard.select(found)
     for safety in (False, True):
         env = play(s, witnessed, lambda t: witness[:, t], safety=safety)
         assert pairs_apart_along(env.positions, s).all()

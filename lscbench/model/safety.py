@@ -16,11 +16,14 @@ D_min apart along it; then a collision-free completion exists. Each slot, given 
    such a choice, so from a safe plan the layer always finds a move, and the plan it leaves (the chosen
    completions) is safe again: every pair stays apart to the end, the UAVs that the rule has taken over and
    that can no longer turn included, where a check of the next slot alone lets two such UAVs meet;
-3. where the plan itself is not safe (none was found, below), makes the same choice by the fewest pairs closer
-   than D_min at the next slot, then the least intrusion (D_min − d, metres, summed over the pairs closer than
-   D_min in every slot of the completions), then the nearest, and says that the next state is not safe. The
-   intrusion, unlike a count of lost separations, falls with every turn that opens a gap, so the UAVs are
-   steered apart while they can still turn.
+3. where the plan itself is not safe (none was found, below), keeps the proposal if the plan searched from where
+   it leads is safe (so the search from the next state may succeed where the one from this state failed), and
+   otherwise makes the same choice by the fewest pairs closer than D_min at the next slot, then the least
+   intrusion (D_min − d, metres, summed over the pairs closer than D_min in every slot of the completions), then
+   the nearest, and says that the next state is not safe. The intrusion, unlike a count of lost separations,
+   falls with every turn that opens a gap, so the UAVs are steered apart while they can still turn. On the base
+   scenario the search finds a safe plan from the start of every train, val and eval episode of seeds 0 and 1,
+   so this step never runs there.
 
 The plan at an episode's start, and wherever the layer holds none that is safe, is the straight flight home if
 that keeps every pair apart, else the result of a search (``search_plan``): each UAV chooses among its straight
@@ -150,6 +153,13 @@ def safe_headings(u: np.ndarray, u_end: np.ndarray, proposal: np.ndarray, rule_s
     nxt = next_positions(u, u_end, headings, straight, s.uav_speed)
     kept = straight_plan(nxt, u_end, left, s)
     rows = np.flatnonzero(~kept.safe)
+    if left > 0 and not plan.safe[rows].all():
+        # Holding no safe plan, the layer could only steer by intrusion; a plan searched from where the proposal
+        # leads, if safe, keeps the proposal instead (its search may find one there where it found none from u).
+        doubtful = rows[~plan.safe[rows]]
+        found = start_plan(nxt[doubtful], u_end[doubtful], t + 1, s)
+        kept = kept.with_rows(doubtful[found.safe], found.rows(found.safe))
+        rows = np.flatnonzero(~kept.safe)
     changed = np.zeros(proposal.shape, dtype=bool)
     if len(rows):
         h, st, ch, chosen = _choose_one_by_one(u[rows], u_end[rows], proposal[rows], straight[rows],
