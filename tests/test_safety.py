@@ -14,7 +14,7 @@ from lscbench.agents import SCHEMES, Agent
 from lscbench.agents.rollout import rollout
 from lscbench.env import BatchEnv, LSCEnv, SafetyLayer
 from lscbench.model.mobility import (
-    move_uavs, must_fly_straight, slots_needed, straight_flight_path, straight_heading,
+    move_uavs, must_fly_straight, next_positions, slots_needed, straight_flight_path, straight_heading,
 )
 from lscbench.episodes import Episodes
 from lscbench.model.safety import safe_headings, search_plan, start_plan
@@ -154,8 +154,8 @@ def witness_flights(s: Scenario, episodes, rng: np.random.Generator, samples: in
                     home = rng.uniform(0, 1, samples) < home_share
                     heading = np.where(home, straight_heading(u, end[m]), course + wiggle * rng.normal(0, 1, samples))
                     proposal.append(heading)
-                    u, _ = move_uavs(u, end[m], heading, must_fly_straight(u, end[m], t, s.n_slots, s.uav_speed),
-                                     s.uav_speed)
+                    u = next_positions(u, end[m], heading, must_fly_straight(u, end[m], t, s.n_slots, s.uav_speed),
+                                       s.uav_speed)
                     path.append(u)
                 path = np.stack([np.broadcast_to(start[m], (samples, 2))] + path, axis=1)  # (samples, T+1, 2)
                 clear = np.ones(samples, dtype=bool)

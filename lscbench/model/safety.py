@@ -156,8 +156,10 @@ def safe_headings(u: np.ndarray, u_end: np.ndarray, proposal: np.ndarray, rule_s
     if left > 0 and not plan.safe[rows].all():
         # Holding no safe plan, the layer could only steer by intrusion; a plan searched from where the proposal
         # leads, if safe, keeps the proposal instead (its search may find one there where it found none from u).
+        # Their straight completions are known to fail, so only the search is run, and not remembered: these
+        # positions seldom recur, and would push out the searches of the episodes' starts.
         doubtful = rows[~plan.safe[rows]]
-        found = start_plan(nxt[doubtful], u_end[doubtful], t + 1, s)
+        found = search_plan(nxt[doubtful], u_end[doubtful], t + 1, s)
         kept = kept.with_rows(doubtful[found.safe], found.rows(found.safe))
         rows = np.flatnonzero(~kept.safe)
     changed = np.zeros(proposal.shape, dtype=bool)
@@ -253,16 +255,23 @@ def search_plan(u: np.ndarray, u_end: np.ndarray, t: int, scenario: Scenario) ->
 def _fly_options(u, u_end, t: int, flags, angles, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """One UAV's O options of the search, from u, u_end (b, 2) at slot t, with the straight-flight rule applied
     along each: → positions (b, O, K+1, 2) m at slots t … T and straight (b, O, K) bool, the moves flown."""
-    s = scenario
     end = np.broadcast_to(u_end[:, None], (len(u), len(flags), 2))
-    position = np.broadcast_to(u[:, None], end.shape)
+    path, straight = _fly_under_rule(np.broadcast_to(u[:, None], end.shape), end, t, flags.T, angles.T, scenario)
+    return np.stack(path, axis=2), np.stack(straight, axis=-1)
+
+
+def _fly_under_rule(position, u_end, t: int, flags, angles, scenario: Scenario) -> tuple[list, list]:
+    """Fly from ``position`` (..., 2) m at slot t the moves k = 0, 1, …: straight where ``flags[k]`` or the rule
+    says so, else heading ``angles[k]`` rad (each broadcastable to position[..., 0]). → the positions at slots
+    t … t+K and the straight flags of the K moves flown, as lists for the caller to stack."""
+    s = scenario
     path, straight = [position], []
-    for k in range(flags.shape[1]):
-        fly_straight = flags[:, k] | must_fly_straight(position, end, t + k, s.n_slots, s.uav_speed)
-        position = next_positions(position, end, angles[:, k], fly_straight, s.uav_speed)
+    for k, (flag, angle) in enumerate(zip(flags, angles)):
+        fly_straight = flag | must_fly_straight(position, u_end, t + k, s.n_slots, s.uav_speed)
+        position = next_positions(position, u_end, angle, fly_straight, s.uav_speed)
         path.append(position)
         straight.append(fly_straight)
-    return np.stack(path, axis=2), np.stack(straight, axis=-1)
+    return path, straight
 
 
 def _candidate_completions(u, u_end, proposal, left: int, scenario: Scenario):
@@ -304,14 +313,9 @@ def _proposal_then_plan(u, u_end, proposal, plan: Completion, left: int, scenari
     straight (b, K, M) bool, the later moves flown straight. A proposal a little off the plan's move then keeps
     a completion near the plan's, where its straight completion may not keep apart."""
     s = scenario
-    t = s.n_slots - 1 - left
     position = next_positions(u, u_end, proposal, np.zeros(proposal.shape, dtype=bool), s.uav_speed)
-    path, straight = [position], []
-    for k in range(1, left + 1):
-        fly_straight = plan.straight[:, k] | must_fly_straight(position, u_end, t + k, s.n_slots, s.uav_speed)
-        position = next_positions(position, u_end, plan.headings[:, k], fly_straight, s.uav_speed)
-        path.append(position)
-        straight.append(fly_straight)
+    path, straight = _fly_under_rule(position, u_end, s.n_slots - left, np.moveaxis(plan.straight[:, 1:], 1, 0),
+                                     np.moveaxis(plan.headings[:, 1:], 1, 0), s)
     return np.stack(path, axis=1), (np.stack(straight, axis=1) if straight else plan.straight[:, 1:].copy())
 
 
