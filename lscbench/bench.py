@@ -184,32 +184,29 @@ def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str
     if walls:
         lines.append(f"sca episode (median of {n_episodes}, T={s.n_slots}): {np.median(walls):.1f} s"
                      "   (target <= 5 s)")
-        lines.append(oracle_floor_line(s, episodes, n_episodes))
+        lines.append(oracle_floor_line(s, episodes, Hc, hs, n_episodes))
     return lines
 
 
-def oracle_floor_line(scenario: Scenario, episodes, n_episodes: int) -> str:
+def oracle_floor_line(scenario: Scenario, episodes, Hc: np.ndarray, hs: np.ndarray, n_episodes: int) -> str:
     """Median seconds of the parts that every ``sca`` episode runs once whatever its search over flights costs
     (methods.md §3): the least-slack λ search on one flight, the trajectory NLP's build and one solve, and the
-    SDR/SCA polish of its T slots, each on the straight flight of the first ``n_episodes`` eval episodes."""
+    SDR/SCA polish of its T slots, each on the straight flight of the first ``n_episodes`` eval episodes, whose
+    channels are Hc (E, T, N, M) and hs (E, T, N)."""
     from lscbench.methods.model_based import fit_episode_beams
-    from lscbench.model.channel import channel_vector, uav_channels
     from lscbench.model.mobility import straight_flight_path
     from solvers.sca import polish
     from solvers.trajectory import trajectory_nlp
 
     s, parts = scenario, []
     for i in range(n_episodes):
-        target = episodes.target[i]
-        hs = channel_vector(target[:-1], s)
         positions = straight_flight_path(episodes.uav_start[i], episodes.uav_end[i], s.n_slots, s.uav_speed)
-        Hc = uav_channels(positions[:-1], s)
         tic = time.perf_counter()
-        W = fit_episode_beams(Hc[None], hs[None], s).W[0]
+        W = fit_episode_beams(Hc[i][None], hs[i][None], s).W[0]
         searched = time.perf_counter()
-        trajectory_nlp(s).solve(W, target, positions)
+        trajectory_nlp(s).solve(W, episodes.target[i], positions)
         solved = time.perf_counter()
-        polish(Hc, hs, W, s)
+        polish(Hc[i], hs[i], W, s)
         parts.append((searched - tic, solved - searched, time.perf_counter() - solved))
     lam_s, nlp_s, polish_s = np.median(parts, axis=0)
     return (f"sca's parts run once an episode (median of {n_episodes}): λ search {lam_s:.2f} s + NLP build and "
