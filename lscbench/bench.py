@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 from lscbench.cli import OneLineParser, report_error, scenario_with_overrides
 from lscbench.encoding import direct_action_dim
 from lscbench.env import BatchEnv, LSCEnv
-from lscbench.episodes import make_episodes
+from lscbench.episodes import Episodes, make_episodes
 from lscbench.harness.results import UNITS, machine
 from lscbench.model.scenario import ConfigError, Scenario
 from lscbench.profiles import PROFILES, get_profile
@@ -188,7 +188,8 @@ def bench_solvers(scenario: Scenario, n_slots: int, n_episodes: int) -> list[str
     return lines
 
 
-def oracle_floor_line(scenario: Scenario, episodes, Hc: np.ndarray, hs: np.ndarray, n_episodes: int) -> str:
+def oracle_floor_line(scenario: Scenario, episodes: Episodes, Hc: np.ndarray, hs: np.ndarray,
+                      n_episodes: int) -> str:
     """Median seconds of the parts that every ``sca`` episode runs once whatever its search over flights costs
     (methods.md §3): the least-slack λ search on one flight, the trajectory NLP's build and one solve, and the
     SDR/SCA polish of its T slots, each on the straight flight of the first ``n_episodes`` eval episodes, whose

@@ -12,7 +12,7 @@ D_min apart along it; then a collision-free completion exists. Each slot, given 
    from where the proposal leads), the one nearest its proposal such that the UAVs already decided, UAV m, and
    the UAVs after it following the plan keep every pair apart. The last keeps a proposal a little off the plan
    where its straight completion would not keep apart: proposals 0.02 rad off the plan's moves on the 16 `quick`
-   eval episodes lost 52 of 2560 moves, 186 without it. Following the plan is always
+   eval episodes lost 52 of their 2434 free moves, 186 without it. Following the plan is always
    such a choice, so from a safe plan the layer always finds a move, and the plan it leaves (the chosen
    completions) is safe again: every pair stays apart to the end, the UAVs that the rule has taken over and
    that can no longer turn included, where a check of the next slot alone lets two such UAVs meet;
